@@ -1,7 +1,7 @@
 """Greedy and beam-search decoding, with the NNCM's kNN distribution mixed in at every step.
 
-The encoder runs once per sample (`NNFCM.encode`); each step re-runs only the
-decoder over the prefix decoded so far and, when a datastore is given, mixes
+The encoder runs once per sample (``model.encode``); each step runs the decoder
+for the newest position (``model.decode_step``) and, when a datastore is given, mixes
 p_knn of the last position's z_t into the model's distribution, for every
 hypothesis of the beam (the authors' code ran the whole CNN again at every step
 and parsed, then ignored, its beam options).
@@ -16,7 +16,7 @@ from torch.nn import functional as F
 
 from bila_model.data import BOS, EOS, PAD
 from bila_model.knn import Datastore
-from bila_model.nnfcm import NNFCM, Encoded
+from bila_model.nnfcm import CaptionModel, Encoded
 
 
 @dataclass(frozen=True)
@@ -32,24 +32,24 @@ class DecodeOptions:
             raise ValueError(f"bad decoding options {self}")
 
 
-def next_log_probs(model: NNFCM, enc: Encoded, tokens: torch.Tensor, options: DecodeOptions,
+def next_log_probs(model: CaptionModel, enc: Encoded, tokens: torch.Tensor, options: DecodeOptions,
                    datastore: Datastore | None) -> torch.Tensor:
     """log p(next token) (B, V) after ``tokens`` (B, t): the model's, mixed with p_knn if given."""
-    logits, z, _ = model.decode(enc, tokens)
-    log_p = F.log_softmax(logits[:, -1], dim=-1)
+    logits, z = model.decode_step(enc, tokens)
+    log_p = F.log_softmax(logits, dim=-1)
     if datastore is None or options.lam == 0.0:
         return log_p
-    return datastore.log_probs(z[:, -1], log_p, options.k, options.temperature, options.lam)
+    return datastore.log_probs(z, log_p, options.k, options.temperature, options.lam)
 
 
 @torch.no_grad()
-def generate(model: NNFCM, enc: Encoded, options: DecodeOptions, datastore: Datastore | None = None
+def generate(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore: Datastore | None = None
              ) -> list[list[int]]:
     """Token ids (without <bos>, up to <eos>) for every sample of ``enc``."""
     return (_greedy if options.beam == 1 else _beam)(model, enc, options, datastore)
 
 
-def _greedy(model: NNFCM, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
+def _greedy(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
     b = enc.memory.shape[0]
     tokens = torch.full((b, 1), BOS, dtype=torch.long)
     done = torch.zeros(b, dtype=torch.bool)
@@ -63,7 +63,7 @@ def _greedy(model: NNFCM, enc: Encoded, options: DecodeOptions, datastore: Datas
     return [_strip(row.tolist()) for row in tokens[:, 1:]]
 
 
-def _beam(model: NNFCM, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
+def _beam(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
     """Beam search with length-normalised scores; finished hypotheses keep their score."""
     b, w = enc.memory.shape[0], options.beam
     big = enc.repeat(w)

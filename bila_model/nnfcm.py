@@ -29,6 +29,7 @@ Loss: 0.9 cross-entropy + 5 InfoNCE, as in the paper.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import torch
 from torch import nn
@@ -44,9 +45,9 @@ IMAGE_GRID = 7
 class CaptionerConfig:
     vocab_size: int
     feature_channels: int = 64
-    d_model: int = 192
+    d_model: int = 128
     heads: int = 4
-    ff: int = 384
+    ff: int = 256
     n_encoder: int = 2
     n_decoder: int = 2
     max_len: int = 64
@@ -126,16 +127,73 @@ class Encoded:
                          (self.memory, self.memory_pad, self.prefix, self.image_vector)))
 
 
-class NNFCM(nn.Module):
+class VisualTokens(nn.Module):
+    """The tokens every captioner reads, made from the frozen CAM's outputs (step 1 above).
+
+    Shared by NNFCM and the baselines (RFCM, SAT) so that all methods see the same
+    inputs and features; ``use_cam=False`` zeroes the attention map channel.
+    """
+
     def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
         super().__init__()
-        self.config = config
+        self.use_cam = config.use_cam
         self.image_size = image_size
         c, d = config.feature_channels, config.d_model
         self.image_proj = nn.Linear(c + 2, d)
         self.image_pos = nn.Parameter(torch.zeros(1, IMAGE_GRID * IMAGE_GRID, d))
         self.target_proj = nn.Linear(c, d)
         self.obstacle_proj = nn.Linear(c * 4 + 7, d)
+        nn.init.normal_(self.image_pos, std=0.02)
+
+    def forward(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
+                target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor, box_mask: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """features (B, C, 14, 14); attention, placement (B, 14, 14); target_map (B, C, 14, 14);
+        boxes (B, K, 4) pixels; box_code (B, K, 7); box_mask (B, K) True where a box exists.
+
+        Returns image (B, 49, d), target (B, 16, d), obstacle (B, K, d) tokens and the
+        obstacles' padding mask (B, K), True where there is no box.
+        """
+        if not self.use_cam:
+            attention = torch.zeros_like(attention)
+        grid = torch.cat([features, attention[:, None], placement[:, None]], dim=1)
+        grid = F.adaptive_avg_pool2d(grid, IMAGE_GRID)
+        image = self.image_proj(grid.flatten(2).transpose(1, 2)) + self.image_pos
+        target = self.target_proj(F.adaptive_avg_pool2d(target_map, 4).flatten(2).transpose(1, 2))
+        regions = roi_pool(features, boxes, self.image_size)
+        obstacles = self.obstacle_proj(torch.cat([regions, box_code], dim=-1))
+        # An episode may see no obstacle at all: keep one always-valid slot for attention.
+        pad = ~box_mask
+        pad[:, 0] = False
+        return image, target, obstacles, pad
+
+
+class CaptionModel(Protocol):
+    """What training, decoding and evaluation need of a captioner (NNFCM, RFCM, SAT)."""
+
+    config: CaptionerConfig
+
+    def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
+               target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
+               box_mask: torch.Tensor) -> Encoded: ...
+
+    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Logits (B, T, V), the states the datastore keys on (B, T, d), and a text representation."""
+        ...
+
+    def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (B, V) and datastore states (B, d) of the last position only (for decoding)."""
+        ...
+
+    def __call__(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]: ...
+
+
+class NNFCM(nn.Module):
+    def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
+        super().__init__()
+        self.config = config
+        d = config.d_model
+        self.tokens = VisualTokens(config, image_size)
         self.caie_image = nn.ModuleList(CrossBlock(d, config.heads, config.ff, config.dropout)
                                         for _ in range(config.n_encoder))
         self.caie_obstacle = nn.ModuleList(CrossBlock(d, config.heads, config.ff, config.dropout)
@@ -150,27 +208,15 @@ class NNFCM(nn.Module):
         self.image_vec = nn.Linear(d, d)
         self.text_vec = nn.Linear(d, d)
         self.logit_scale = nn.Parameter(torch.tensor(2.659))  # log(1 / 0.07), learned
-        nn.init.normal_(self.image_pos, std=0.02)
         nn.init.normal_(self.text_pos, std=0.02)
 
     # ---- encoder --------------------------------------------------------------
     def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
                target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
                box_mask: torch.Tensor) -> Encoded:
-        """features (B, C, 14, 14); attention, placement (B, 14, 14); target_map (B, C, 14, 14);
-        boxes (B, K, 4) pixels; box_code (B, K, 7); box_mask (B, K) True where a box exists."""
-        if not self.config.use_cam:
-            attention = torch.zeros_like(attention)
-        grid = torch.cat([features, attention[:, None], placement[:, None]], dim=1)
-        grid = F.adaptive_avg_pool2d(grid, IMAGE_GRID)
-        image = self.image_proj(grid.flatten(2).transpose(1, 2)) + self.image_pos
-        target = self.target_proj(F.adaptive_avg_pool2d(target_map, 4).flatten(2).transpose(1, 2))
-        regions = roi_pool(features, boxes, self.image_size)
-        obstacles = self.obstacle_proj(torch.cat([regions, box_code], dim=-1))
-        pad = ~box_mask
-        # An episode may see no obstacle at all: keep one always-valid slot for attention.
-        pad = pad.clone()
-        pad[:, 0] = False
+        """The CAIE over the visual tokens (arguments as `VisualTokens.forward`)."""
+        image, target, obstacles, pad = self.tokens(features, attention, placement, target_map, boxes, box_code,
+                                                    box_mask)
         for image_block, obstacle_block in zip(self.caie_image, self.caie_obstacle, strict=True):
             image = image_block(image, target)
             obstacles = obstacle_block(obstacles, target, pad)
@@ -197,19 +243,39 @@ class NNFCM(nn.Module):
             h, z = block(h, enc.memory, enc.memory_pad)
         return self.head(h), z, h_mul
 
+    def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (B, V) and z_t (B, d) of the last position of ``tokens`` (B, t): what `decode`
+        gives there, computing only that position (the masked layer's earlier outputs do not
+        depend on later tokens, and CAMD has no self-attention), so a step costs O(t), not O(t^2)."""
+        t = tokens.shape[1]
+        x = torch.cat([enc.prefix, self.embed(tokens) + self.text_pos[:, :t]], dim=1)
+        pad = torch.cat([torch.zeros(tokens.shape[0], enc.prefix.shape[1], dtype=torch.bool, device=tokens.device),
+                         tokens == PAD], dim=1)
+        layer, last = self.multimodal, x[:, -1:]
+        h = layer.norm1(last + layer.self_attn(last, x, x, key_padding_mask=pad, need_weights=False)[0])
+        h = layer.norm2(h + layer.linear2(layer.activation(layer.linear1(h))))
+        z = h
+        for block in self.camd:
+            h, z = block(h, enc.memory, enc.memory_pad)
+        return self.head(h)[:, 0], z[:, 0]
+
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms for a batch with ``tokens`` (B, T) starting with <bos>."""
         enc = self.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
                           batch["boxes"], batch["box_code"], batch["box_mask"])
         tokens = batch["tokens"]
         logits, _, h_mul = self.decode(enc, tokens[:, :-1])
-        gold = tokens[:, 1:]
-        ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), gold.reshape(-1), ignore_index=PAD)
+        ce = token_cross_entropy(logits, tokens[:, 1:])
         keep = (tokens[:, :-1] != PAD).unsqueeze(-1).float()
         text = (h_mul * keep).sum(1) / keep.sum(1)
         nce = info_nce(self.image_vec(enc.image_vector), self.text_vec(text), self.logit_scale)
         loss = self.config.lambda_ce * ce + self.config.lambda_nce * nce
         return {"loss": loss, "ce": ce, "nce": nce}
+
+
+def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor) -> torch.Tensor:
+    """Mean cross-entropy of logits (B, T, V) against gold next tokens (B, T), padding ignored."""
+    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), gold.reshape(-1), ignore_index=PAD)
 
 
 def info_nce(image: torch.Tensor, text: torch.Tensor, logit_scale: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """The training loop shared by every model: epochs, validation, early stopping, checkpoints, resume.
 
-* Adam (learning rate 1e-4, betas 0.9 / 0.999), batch 16, up to 30 epochs: the paper's settings.
+* Adam (learning rate 1e-4, betas 0.9 / 0.999), batch 16, up to 30 epochs: the paper's settings
+  (the fused kernel: the same update, fewer small ops on a CPU).
 * Early stopping by Prechelt's generalization loss GL(t) = 100 (E_va(t) / E_opt(t) - 1):
   training stops once GL exceeds ``gl_alpha`` (5); the model kept is the one with
   the lowest validation loss (model selection on validation only, never test).
@@ -73,7 +74,7 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
     """
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(options.seed)
-    optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, betas=(0.9, 0.999))
+    optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, betas=(0.9, 0.999), fused=True)
     rng = np.random.default_rng(options.seed)
     history = History()
     last = run / "last.pt"
