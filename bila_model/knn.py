@@ -38,17 +38,18 @@ FORMAT = "bila-knn-datastore"
 FORMAT_VERSION = 1
 DEFAULT_CHUNK = 65536
 """Keys scored per matrix product: bounds the score buffer to ``B x 65536`` floats."""
-INDEXES = ("exact", "faiss-flat", "faiss-hnsw")
+INDEXES = ("exact", "faiss-flat", "faiss-ivf")
 
 
 class Datastore:
     """Keys ``(N, D)`` float32 and gold next tokens ``(N,)`` int64, searched by squared L2.
 
     ``index="exact"`` (default) scans all keys; ``"faiss-flat"`` (exact, faiss's kernels)
-    and ``"faiss-hnsw"`` (approximate) need the optional ``faiss`` package and build their
+    and ``"faiss-ivf"`` (approximate: ``ivf_lists`` k-means cells, ``ivf_probe`` of them searched)
+    need the optional ``faiss`` package and build their
     index once, on the first search. Whatever the index, the distances of the neighbours
     found are recomputed directly as ``sum((q - k)^2)``: the expansion
-    ``|q|^2 - 2 q.k + |k|^2`` used to rank keys cancels in float32 (and faiss HNSW may
+    ``|q|^2 - 2 q.k + |k|^2`` used to rank keys cancels in float32 (and faiss may
     report approximate distances), while the ``k`` distances returned feed the softmax.
     """
 
@@ -60,8 +61,8 @@ class Datastore:
         *,
         index: str = "exact",
         chunk_size: int = DEFAULT_CHUNK,
-        hnsw_m: int = 32,
-        hnsw_ef_search: int = 128,
+        ivf_lists: int = 1024,
+        ivf_probe: int = 16,
     ) -> None:
         if keys.dim() != 2 or keys.shape[0] == 0:
             raise ValueError(f"datastore keys must be a non-empty (N, D) tensor, got shape {tuple(keys.shape)}")
@@ -81,8 +82,8 @@ class Datastore:
         self.vocab_size = int(vocab_size)
         self.index = index
         self.chunk_size = int(chunk_size)
-        self.hnsw_m = hnsw_m
-        self.hnsw_ef_search = hnsw_ef_search
+        self.ivf_lists = ivf_lists
+        self.ivf_probe = ivf_probe
         # |k|^2 once per datastore, not per query: the per-query cost is then one matmul.
         self.key_sq_norms = self.keys.pow(2).sum(dim=1)
         self._faiss_index = None
@@ -97,7 +98,7 @@ class Datastore:
     def to(self, device: torch.device | str) -> Datastore:
         """A copy on ``device`` (e.g. beside a GPU decoder); the norms move with the keys."""
         return Datastore(self.keys.to(device), self.values.to(device), self.vocab_size, index=self.index,
-                         chunk_size=self.chunk_size, hnsw_m=self.hnsw_m, hnsw_ef_search=self.hnsw_ef_search)
+                         chunk_size=self.chunk_size, ivf_lists=self.ivf_lists, ivf_probe=self.ivf_probe)
 
     # -- persistence -------------------------------------------------------------------------
 
@@ -160,7 +161,7 @@ class Datastore:
         k = min(k, len(self))
         q = queries.detach().to(self.keys.device, torch.float32)
         idx = self._faiss_search(q, k) if self.index != "exact" else self._exact_search(q, k)
-        found = idx >= 0  # faiss HNSW reports -1 where it found fewer than k
+        found = idx >= 0  # faiss IVF reports -1 where its probed cells hold fewer than k
         safe = idx.clamp(min=0)
         neighbours = self.keys.index_select(0, safe.reshape(-1)).view(*safe.shape, self.dim)
         dist = (neighbours - q.unsqueeze(1)).pow(2).sum(dim=-1)
@@ -224,12 +225,16 @@ class Datastore:
         except ImportError as exc:
             raise ImportError(f"datastore index {self.index!r} needs the optional 'faiss' package "
                               "(pip install faiss-cpu); index='exact' needs nothing more") from exc
+        keys = self.keys.cpu().numpy()
         if self.index == "faiss-flat":
             faiss_index = faiss.IndexFlatL2(self.dim)
         else:
-            faiss_index = faiss.IndexHNSWFlat(self.dim, self.hnsw_m)
-            faiss_index.hnsw.efSearch = self.hnsw_ef_search
-        faiss_index.add(self.keys.cpu().numpy())
+            lists = max(1, min(self.ivf_lists, len(self) // 39))  # faiss wants >= 39 training points per cell
+            faiss_index = faiss.IndexIVFFlat(faiss.IndexFlatL2(self.dim), self.dim, lists)
+            faiss_index.cp.seed = 0  # deterministic k-means
+            faiss_index.train(keys)
+            faiss_index.nprobe = self.ivf_probe
+        faiss_index.add(keys)
         return faiss_index
 
 

@@ -230,7 +230,7 @@ def test_rejects_bad_queries_and_options() -> None:
 def test_faiss_missing_is_a_clear_import_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "faiss", None)  # makes `import faiss` raise ImportError
     keys, values, queries, _ = _data(0)
-    store = Datastore(keys, values, V, index="faiss-hnsw")
+    store = Datastore(keys, values, V, index="faiss-ivf")
     with pytest.raises(ImportError, match="optional 'faiss' package"):
         store.search(queries, 4)
 
@@ -242,3 +242,15 @@ def test_faiss_flat_matches_exact() -> None:
     dist_f, idx_f = Datastore(keys, values, V, index="faiss-flat").nearest(queries, 8)
     assert torch.equal(idx_f, idx)
     torch.testing.assert_close(dist_f, dist)
+
+
+def test_faiss_ivf_finds_the_exact_neighbours_of_clustered_keys() -> None:
+    pytest.importorskip("faiss")
+    g = torch.Generator().manual_seed(3)
+    centres = torch.randn(20, 16, generator=g) * 10
+    keys = (centres.repeat_interleave(100, 0) + torch.randn(2000, 16, generator=g)).contiguous()
+    values = torch.randint(0, V, (2000,), generator=g)
+    queries = keys[::97] + 0.1 * torch.randn(len(keys[::97]), 16, generator=g)
+    exact = Datastore(keys, values, V).nearest(queries, 8)
+    approx = Datastore(keys, values, V, index="faiss-ivf", ivf_lists=20, ivf_probe=4).nearest(queries, 8)
+    assert torch.equal(exact[1], approx[1]) and torch.allclose(exact[0], approx[0])
