@@ -24,13 +24,13 @@ DATA ?= data/n$(N)
 DATASET_ARGS := --episodes $(N)
 endif
 
-.PHONY: setup demo test lint assets preview dataset card train clean
+.PHONY: setup demo test lint assets preview dataset card train table clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,ja,model]'
+	$(BIN)/pip install --quiet -e '.[dev,ja,model,faiss]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -70,8 +70,15 @@ card: $(STAMP)
 RUNS ?= runs
 train: $(STAMP)
 	$(BIN)/bila-model train cam --data $(DATA) --out $(RUNS)/cam --seed $(SEED)
-	$(BIN)/bila-model train captioner --data $(DATA) --cam $(RUNS)/cam --out $(RUNS)/nnfcm --seed $(SEED)
-	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm --split test
+	$(BIN)/bila-model train captioner --data $(DATA) --cam $(RUNS)/cam --out $(RUNS)/nnfcm-seed$(SEED) --seed $(SEED)
+	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-seed$(SEED) --split test
+
+# The paper's Table 1 on our data: 5 methods x 5 seeds (SEEDS="0 1 2" for fewer), the NNCM's and the
+# decoding's options chosen on val, paired tests on test; writes results/. Resumable: re-run it.
+SEEDS ?= 0 1 2 3 4
+JOBS ?= 2
+table: train
+	$(BIN)/bila-model table --data $(DATA) --cam $(RUNS)/cam --runs $(RUNS) --out results --seeds $(SEEDS) --jobs $(JOBS)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

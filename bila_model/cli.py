@@ -34,7 +34,9 @@ def _train(args: argparse.Namespace) -> None:
 def _evaluate(args: argparse.Namespace) -> None:
     from bila_model import pipeline
 
-    metrics = pipeline.evaluate(args.run, args.split, beam=args.beam, data_dir=args.data)
+    decode = {k: v for k in ("lam", "temperature", "k") if (v := getattr(args, k)) is not None}
+    tag = "-".join([f"beam{args.beam}", *(f"{k}{v:g}" for k, v in decode.items())])
+    metrics = pipeline.evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag)
     print(f"{args.run} on {metrics['split']} ({metrics['episodes']} episodes, beam {metrics['beam']}, "
           f"kNN {'on' if metrics['knn'] else 'off'}):")
     print("| metric | value |\n|---|---|")
@@ -59,6 +61,14 @@ def _caption(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
+def _table(args: argparse.Namespace) -> None:
+    from bila_model.table import TableSpec, make_table
+
+    path = make_table(TableSpec(args.data, args.cam, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs))
+    print(path.read_text(encoding="utf-8"))
+    print(f"wrote {path}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bila-model", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -67,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="dataset folder written by bila-sim generate")
     p.add_argument("--out", required=True, help="run folder (re-run the same command to resume)")
     p.add_argument("--cam", help="captioner only: the trained CAM run folder")
-    p.add_argument("--method", default="nnfcm", help="captioner only: nnfcm, nnfcm-no-nncm or nnfcm-no-cam")
+    p.add_argument("--method", default="nnfcm",
+                   help="captioner only: nnfcm, nnfcm-no-nncm, nnfcm-no-cam, rfcm or sat")
     p.add_argument("--lang", default="en", choices=("en", "ja"), help="captioner only: caption language")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int, default=30)
@@ -77,8 +88,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True, help="captioner run folder")
     p.add_argument("--split", default="test", choices=("val", "test"))
     p.add_argument("--beam", type=int, default=1, help="beam size (1: greedy)")
+    p.add_argument("--lam", type=float, help="kNN mixing weight lambda (default: the run's; 0 turns kNN off)")
+    p.add_argument("--temperature", type=float, help="kNN softmax temperature (default: the run's)")
+    p.add_argument("--k", type=int, help="kNN neighbours (default: the run's)")
     p.add_argument("--data", help="dataset folder (default: the one the run was trained on)")
     p.set_defaults(func=_evaluate)
+    p = sub.add_parser("table", help="the paper's Table 1: 5 methods x seeds, chosen on val, tested on test")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--cam", required=True, help="the trained CAM run folder")
+    p.add_argument("--runs", default="runs", help="folder of the captioner runs (METHOD-seedS; reused if done)")
+    p.add_argument("--out", default="results", help="folder for table1.md/json, sweep.json, figures")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--jobs", type=int, default=2, help="runs trained at once, one thread each")
+    p.set_defaults(func=_table)
     p = sub.add_parser("caption", help="caption one stored episode: sentence, p(collision), attention overlay")
     p.add_argument("--run", required=True, help="captioner run folder")
     p.add_argument("--episode", required=True, help="DIR:K, episode K of the dataset in DIR")

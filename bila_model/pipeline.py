@@ -13,15 +13,18 @@ in a working day on 2 cores).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
+from bila_model.baselines import RFCM, SAT
 from bila_model.cam import CamConfig, CollisionAttentionModel
 from bila_model.data import (
     BOS,
@@ -36,11 +39,17 @@ from bila_model.data import (
 )
 from bila_model.decode import DecodeOptions, generate
 from bila_model.knn import Datastore, DatastoreBuilder
-from bila_model.nnfcm import NNFCM, CaptionerConfig
+from bila_model.nnfcm import NNFCM, CaptionerConfig, CaptionModel
 from bila_model.training import TrainOptions, batches, fit
 from bila_sim.dataset import DatasetDir
 
-METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam")
+if TYPE_CHECKING:
+    from bila_model.metrics import CaptionScorer
+
+METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam", "rfcm", "sat")
+"""Captioners: the full model, its two ablations, and the paper's two baselines."""
+KNN_METHODS = ("nnfcm", "nnfcm-no-cam")
+"""Methods that decode with the NNCM's datastore (``nnfcm-no-nncm`` is NNFCM with lambda = 0)."""
 
 
 class RunError(ValueError):
@@ -229,7 +238,18 @@ def captioner_batch(data: CaptionData, rows: np.ndarray, choice: list[int] | Non
     return batch
 
 
-def encode_batch(model: NNFCM, batch: dict[str, torch.Tensor]):
+def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
+    """The model of ``method``: all share `encode` / `decode` / `forward` (see `bila_model.baselines`)."""
+    if method not in METHODS:
+        raise RunError(f"unknown method {method!r}; valid methods are: {', '.join(METHODS)}")
+    if method == "rfcm":
+        return RFCM(config)
+    if method == "sat":
+        return SAT(config)
+    return NNFCM(dataclasses.replace(config, use_cam=method != "nnfcm-no-cam"))
+
+
+def encode_batch(model: CaptionModel, batch: dict[str, torch.Tensor]):
     return model.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
                         batch["boxes"], batch["box_code"], batch["box_mask"])
 
@@ -238,8 +258,7 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
                     method: str = "nnfcm", lang: str = "en", limit: int | None = None,
                     progress: bool = True) -> dict:
     """Train a captioner on the ``caption`` split with the frozen CAM; build its datastore."""
-    if method not in METHODS:
-        raise RunError(f"unknown method {method!r}; valid methods are: {', '.join(METHODS)}")
+    build_captioner(method, CaptionerConfig(vocab_size=4))  # an unknown method fails before any work
     run = Path(run)
     cam, cam_config = load_cam(cam_run)
     splits = DatasetDir(data_dir).splits()["caption"]
@@ -247,37 +266,48 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
     arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress)
     train_refs = [tokenize(t, lang) for k in parts["train"] for t in arrays.captions[k][lang]]
     vocab = Vocabulary.build(train_refs)
-    model_config = CaptionerConfig(vocab_size=len(vocab), use_cam=method != "nnfcm-no-cam")
+    model = build_captioner(method, CaptionerConfig(vocab_size=len(vocab)))
+    model_config = model.config
     config = {"kind": "captioner", "method": method, "lang": lang, "data": str(Path(data_dir).resolve()),
               "cam_run": str(Path(cam_run).resolve()), "model": model_config.to_dict(), "train": asdict(options),
-              "limit": limit, "decode": asdict(DecodeOptions(lam=0.0 if method == "nnfcm-no-nncm" else 0.25))}
+              "limit": limit, "decode": asdict(DecodeOptions(lam=0.25 if method in KNN_METHODS else 0.0))}
     _write_config(run, config)
+    finished = finished_run(run, method)
+    if finished is not None:
+        return finished
     (run / "vocab.json").write_text(vocab.to_json() + "\n", encoding="utf-8")
     data = {p: caption_data(arrays, cam, parts[p], vocab, lang) for p in ("train", "val")}
-    model = NNFCM(model_config)
 
     def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
         choice = [int(rng.integers(len(data["train"].tokens[i]))) for i in r]
         return captioner_batch(data["train"], r, choice)
 
     def validate() -> dict:
-        total, n = {"loss": 0.0, "ce": 0.0, "nce": 0.0}, 0
+        total: dict[str, float] = {}
         for r in batches(len(data["val"].index), options.batch_size, None):
-            terms = model(captioner_batch(data["val"], r))
-            for key in total:
-                total[key] += float(terms[key]) * len(r)
-            n += len(r)
-        return {k: v / n for k, v in total.items()}
+            for key, value in model(captioner_batch(data["val"], r)).items():
+                total[key] = total.get(key, 0.0) + float(value) * len(r)
+        return {k: v / len(data["val"].index) for k, v in total.items()}
 
-    history = fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress)
+    fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress)
     model.load_state_dict(torch.load(run / "best.pt", weights_only=True))
     model.eval()
-    build_datastore(model, data["train"]).save(run / "datastore.pt")
-    return {"best_epoch": history.best_epoch, "best_val": history.best_val, "stopped": history.stopped}
+    if method in KNN_METHODS:
+        build_datastore(model, data["train"]).save(run / "datastore.pt")
+    return finished_run(run, method)
+
+
+def finished_run(run: Path, method: str) -> dict | None:
+    """The summary of a finished captioner run (training stopped, datastore built), else None."""
+    if not (run / "history.json").exists() or (method in KNN_METHODS and not (run / "datastore.pt").exists()):
+        return None
+    history = json.loads((run / "history.json").read_text(encoding="utf-8"))
+    return {"best_epoch": history["best_epoch"], "best_val": history["best_val"], "stopped": history["stopped"],
+            "epochs": len(history["epochs"]), "train_seconds": sum(e["seconds"] for e in history["epochs"])}
 
 
 @torch.no_grad()
-def build_datastore(model: NNFCM, data: CaptionData, batch_size: int = 32) -> Datastore:
+def build_datastore(model: CaptionModel, data: CaptionData, batch_size: int = 32) -> Datastore:
     """Keys: z_t of every gold prefix of every training reference (teacher-forced, eval mode);
     values: the gold next token. Built once per run, saved with it."""
     builder = DatastoreBuilder(model.config.vocab_size, model.config.d_model)
@@ -293,17 +323,17 @@ def build_datastore(model: NNFCM, data: CaptionData, batch_size: int = 32) -> Da
     return builder.build()
 
 
-def load_captioner(run: str | Path) -> tuple[NNFCM, Vocabulary, dict, Datastore | None]:
+def load_captioner(run: str | Path) -> tuple[CaptionModel, Vocabulary, dict, Datastore | None]:
     config = read_run(run, "captioner")
     vocab = Vocabulary.from_json((Path(run) / "vocab.json").read_text(encoding="utf-8"))
-    model = NNFCM(CaptionerConfig(**config["model"]))
+    model = build_captioner(config["method"], CaptionerConfig(**config["model"]))
     model.load_state_dict(torch.load(Path(run) / "best.pt", weights_only=True))
     store_path = Path(run) / "datastore.pt"
     store = Datastore.load(store_path) if store_path.exists() else None
     return model.eval(), vocab, config, store
 
 
-def predict(model: NNFCM, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
+def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
             store: Datastore | None, lang: str, batch_size: int = 32) -> list[str]:
     """Decoded sentences for every episode of ``data``."""
     out = []
@@ -313,49 +343,84 @@ def predict(model: NNFCM, vocab: Vocabulary, data: CaptionData, options: DecodeO
     return out
 
 
-def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str | Path | None = None,
-             limit: int | None = None, progress: bool = True) -> dict:
-    """Decode ``split`` with a captioner run and score it; writes predictions and metrics JSON.
+@dataclass
+class EvalSplit:
+    """A split loaded once for scoring: the captioner inputs and each episode's ground truth."""
 
-    The n-gram metrics come from pycocoevalcap over the whole split in one call;
-    the grounded accuracies from the episodes' outcome records.
-    """
-    from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
+    name: str
+    data: CaptionData
+    truth: dict  # episode id (str) -> bila_model.metrics.GroundTruth
+
+    @property
+    def keys(self) -> list[str]:
+        return [str(k) for k in self.data.index]
+
+
+def load_split(config: dict, vocab: Vocabulary, split: str, data_dir: str | Path | None = None,
+               limit: int | None = None, progress: bool = True) -> EvalSplit:
+    """``split`` of the run's caption split (or of ``data_dir``), through the run's frozen CAM."""
+    from bila_model.metrics import GroundTruth
     from bila_sim.events import Outcome
 
-    run = Path(run)
-    model, vocab, config, store = load_captioner(run)
     data_dir = data_dir or config["data"]
-    lang = config["lang"]
     cam, _ = load_cam(config["cam_run"])
     indices = _limit(DatasetDir(data_dir).splits()["caption"][split], limit if limit is not None else config["limit"])
     arrays = load_arrays(data_dir, indices, progress=progress)
-    data = caption_data(arrays, cam, indices, vocab, lang)
-    options = DecodeOptions(**{**config["decode"], "beam": beam})
-    start = time.perf_counter()
-    sentences = predict(model, vocab, data, options, store, lang)
-    seconds = time.perf_counter() - start
-    keys = [str(k) for k in indices]
-    predictions = {k: s or "." for k, s in zip(keys, sentences, strict=True)}
-    references = {k: refs for k, refs in zip(keys, data.references, strict=True)}
-    with CaptionScorer() as scorer:
-        ngram = scorer.score(predictions, references, lang)
     truth = {}
     for k in indices:
         oc = arrays.outcomes[k]
         outcomes = [Outcome(*o) for o in zip(oc["kind"], oc["subject"], oc["object"], oc["step"], oc["cause"],
                                              strict=True)]
-        row = arrays.rows([k])[0]
-        truth[str(k)] = GroundTruth(outcomes, arrays.names[k], bool(arrays.collision[row]))
-    grounded = grounded_scores(predictions, truth, lang)
-    metrics = {"split": split, "episodes": len(keys), "beam": beam, "knn": store is not None and options.lam > 0,
-               **{k: v for k, v in ngram.corpus.items()}, **{f"grounded_{k}": v for k, v in grounded.corpus.items()},
-               "decode_seconds": seconds}
-    name = f"{split}-beam{beam}"
+        truth[str(k)] = GroundTruth(outcomes, arrays.names[k], bool(arrays.collision[arrays.rows([k])[0]]))
+    return EvalSplit(split, caption_data(arrays, cam, indices, vocab, config["lang"]), truth)
+
+
+def score_split(model: CaptionModel, vocab: Vocabulary, store: Datastore | None, split: EvalSplit,
+                options: DecodeOptions, lang: str, scorer: CaptionScorer) -> tuple[dict, dict, dict[str, str]]:
+    """Decode ``split`` and score it: corpus metrics, per-episode scores and the predictions.
+
+    The n-gram metrics come from pycocoevalcap over the whole split in one call
+    (``scorer``); the grounded accuracies
+    from the episodes' outcome records.
+    """
+    from bila_model.metrics import grounded_scores
+
+    start = time.perf_counter()
+    sentences = predict(model, vocab, split.data, options, store, lang)
+    seconds = time.perf_counter() - start
+    predictions = {k: s or "." for k, s in zip(split.keys, sentences, strict=True)}
+    references = dict(zip(split.keys, split.data.references, strict=True))
+    ngram = scorer.score(predictions, references, lang)
+    grounded = grounded_scores(predictions, split.truth, lang)
+    metrics = {"split": split.name, "episodes": len(split.keys), **asdict(options),
+               "knn": store is not None and options.lam > 0, **ngram.corpus,
+               **{f"grounded_{k}": v for k, v in grounded.corpus.items()}, "decode_seconds": seconds}
+    per_item = {**ngram.per_item, **{f"grounded_{k}": v for k, v in grounded.per_item.items()}}
+    return metrics, per_item, predictions
+
+
+def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str | Path | None = None,
+             limit: int | None = None, progress: bool = True, decode: dict | None = None,
+             tag: str | None = None) -> dict:
+    """Decode ``split`` with a captioner run and score it; writes predictions and metrics JSON.
+
+    Decoding uses the run's options with ``beam`` and any of ``decode``'s
+    (``lam``, ``temperature``, ``k``) instead; the files are named
+    ``{predictions,metrics}-{split}-{tag or beam<N>}.json``.
+    """
+    from bila_model.metrics import CaptionScorer
+
+    run = Path(run)
+    model, vocab, config, store = load_captioner(run)
+    options = DecodeOptions(**{**config["decode"], "beam": beam, **(decode or {})})
+    loaded = load_split(config, vocab, split, data_dir, limit, progress)
+    with CaptionScorer() as scorer:
+        metrics, per_item, predictions = score_split(model, vocab, store, loaded, options, config["lang"], scorer)
+    name = f"{split}-{tag or f'beam{beam}'}"
     (run / f"predictions-{name}.json").write_text(json.dumps(
-        [{"episode": int(k), "prediction": predictions[k], "references": references[k]} for k in keys],
+        [{"episode": int(k), "prediction": predictions[k], "references": refs}
+         for k, refs in zip(loaded.keys, loaded.data.references, strict=True)],
         ensure_ascii=False, indent=1) + "\n", encoding="utf-8")
-    (run / f"metrics-{name}.json").write_text(json.dumps(
-        {**metrics, "per_item": {**ngram.per_item, **{f"grounded_{k}": v for k, v in grounded.per_item.items()}}},
-        indent=1) + "\n", encoding="utf-8")
+    (run / f"metrics-{name}.json").write_text(json.dumps({**metrics, "per_item": per_item}, indent=1) + "\n",
+                                              encoding="utf-8")
     return metrics

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 
@@ -12,7 +13,7 @@ import torch
 from bila_model import pipeline
 from bila_model.data import BOS, EOS, Vocabulary, english_tokens, load_arrays
 from bila_model.decode import DecodeOptions, generate
-from bila_model.nnfcm import NNFCM, CaptionerConfig, roi_pool
+from bila_model.nnfcm import CaptionerConfig, roi_pool
 from bila_model.training import TrainOptions, generalization_loss
 from bila_sim.config import GeneratorConfig
 from bila_sim.dataset import DatasetDir
@@ -85,21 +86,22 @@ def test_datastore_keys_are_the_decoder_states_of_inference(tiny_runs):
     enc = pipeline.encode_batch(model, pipeline.captioner_batch(data, np.array([0])))
     with torch.no_grad():
         for t in (1, 3, tokens.shape[1] - 1):
-            _, z, _ = model.decode(enc, tokens[:, :t])  # what decoding sees after t tokens
-            dist, values = store.search(z[:, -1], 1)
+            _, z = model.decode_step(enc, tokens[:, :t])  # what decoding sees after t tokens
+            dist, values = store.search(z, 1)
             assert float(dist[0, 0]) < 1e-8 and int(values[0, 0]) == int(tokens[0, t])
 
 
-def test_the_captioner_overfits_eight_samples():
+@pytest.mark.parametrize("method", ["nnfcm", "rfcm", "sat"])
+def test_the_captioner_overfits_eight_samples(method):
     """Loss near zero on 8 fixed samples, then greedy decoding reproduces their captions."""
     g = torch.Generator().manual_seed(0)
     torch.manual_seed(0)
     batch = _features(8, g)
     captions = [[BOS, *torch.randint(4, 12, (6,), generator=g).tolist(), EOS] for _ in range(8)]
     batch["tokens"] = torch.tensor(captions)
-    model = NNFCM(TINY)
+    model = pipeline.build_captioner(method, TINY)
     optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
-    for _ in range(300):
+    for _ in range(800 if method == "sat" else 300):  # the LSTM needs more steps than attention
         terms = model(batch)
         optimizer.zero_grad()
         terms["ce"].backward()
@@ -112,6 +114,70 @@ def test_the_captioner_overfits_eight_samples():
         for beam in (1, 3):
             decoded = generate(model, enc, DecodeOptions(beam=beam, max_len=10))
             assert decoded == [c[1:-1] for c in captions]
+
+
+@pytest.mark.parametrize("method", ["nnfcm", "rfcm", "sat"])
+def test_a_decoding_step_equals_the_last_position_of_the_full_decoder(method):
+    g = torch.Generator().manual_seed(2)
+    torch.manual_seed(0)
+    model = pipeline.build_captioner(method, TINY).eval()
+    tokens = torch.cat([torch.full((2, 1), BOS), torch.randint(4, 12, (2, 7), generator=g)], dim=1)
+    with torch.no_grad():
+        enc = pipeline.encode_batch(model, _features(2, g))
+        for t in (1, 4, 8):
+            logits, z, _ = model.decode(enc, tokens[:, :t])
+            step_logits, step_z = model.decode_step(enc, tokens[:, :t])
+            assert torch.allclose(logits[:, -1], step_logits, atol=1e-5) and torch.allclose(z[:, -1], step_z, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["rfcm", "sat"])
+def test_a_baseline_trains_and_evaluates_end_to_end(tiny_runs, tmp_path, method):
+    root, _, _ = tiny_runs
+    run = tmp_path / method
+    pipeline.train_captioner(root / "data", root / "cam", run, TrainOptions(epochs=1, batch_size=8), method,
+                             progress=False)
+    assert not (run / "datastore.pt").exists()  # baselines decode without the NNCM
+    model, _, config, store = pipeline.load_captioner(run)
+    assert type(model).__name__ == method.upper() and store is None and config["decode"]["lam"] == 0.0
+    metrics = pipeline.evaluate(run, "val", progress=False)
+    assert metrics["knn"] is False and 0.0 <= metrics["CIDEr-D"]
+
+
+def test_the_baselines_see_no_cam_map():
+    """RFCM and SAT give the same output whatever the CAM map; NNFCM does not."""
+    g = torch.Generator().manual_seed(1)
+    batch = _features(2, g)
+    other = dict(batch, attention=torch.rand(2, 14, 14, generator=g))
+    tokens = torch.tensor([[BOS, 5, 6, 7]] * 2)
+    for method, same in (("rfcm", True), ("sat", True), ("nnfcm", False)):
+        torch.manual_seed(0)
+        model = pipeline.build_captioner(method, TINY).eval()
+        with torch.no_grad():
+            outs = [model.decode(pipeline.encode_batch(model, b), tokens)[0] for b in (batch, other)]
+        assert torch.equal(outs[0], outs[1]) == same, method
+
+
+def test_relative_geometry_of_box_pairs():
+    from bila_model.baselines import relative_geometry
+
+    boxes = torch.tensor([[[0.0, 0.0, 10.0, 10.0], [20.0, 0.0, 40.0, 10.0]]])
+    g = relative_geometry(boxes)[0]
+    assert g.shape == (2, 2, 4)
+    assert torch.allclose(g[0, 1], torch.tensor([math.log(2.5), math.log(1e-3), math.log(2.0), 0.0]))
+    assert torch.allclose(g[1, 0, 2:], torch.tensor([math.log(0.5), 0.0]))
+
+
+def test_a_japanese_captioner_runs_end_to_end(tiny_runs, tmp_path):
+    root, _, _ = tiny_runs
+    run = tmp_path / "ja"
+    pipeline.train_captioner(root / "data", root / "cam", run, TrainOptions(epochs=1, batch_size=8), lang="ja",
+                             progress=False)
+    vocab = json.loads((run / "vocab.json").read_text(encoding="utf-8"))
+    assert any("\u3040" <= ch <= "\u30ff" for token in vocab for ch in token)  # kana tokens
+    metrics = pipeline.evaluate(run, "val", progress=False)
+    assert metrics["METEOR"] is None and metrics["CIDEr-D"] >= 0.0  # METEOR is English only
+    predictions = json.loads((run / "predictions-val-beam1.json").read_text(encoding="utf-8"))
+    assert " " not in predictions[0]["references"][0]  # Japanese references are not space-split
 
 
 def test_roi_pool_samples_inside_the_box():
