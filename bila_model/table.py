@@ -1,0 +1,309 @@
+"""The paper's Table 1 on our data: five methods x several seeds, chosen on val, tested on test.
+
+Stages, each cached in its run folders so that an interrupted table continues
+where it stopped (re-run the same command):
+
+1. Train: every trained method x seed, ``jobs`` at a time, one thread each
+   (on a small CPU two one-thread jobs train ~1.5x faster than one two-thread
+   job). ``nnfcm-no-nncm`` trains exactly what ``nnfcm`` trains (only its
+   decoding differs), so it is NNFCM's weights decoded with lambda = 0: the
+   ablation isolates the NNCM.
+2. Sweep on the validation split only: the NNCM's lambda, temperature and k on
+   seed 0's NNFCM (greedy), then greedy vs beam 3 for every method on its seed-0
+   run. Saved as ``sweep.json``.
+3. Test: every method x seed decoded with the chosen options
+   (``metrics-test-table.json`` in each run).
+4. Aggregate: mean +- std over seeds of the corpus metrics, and paired tests of
+   the full model against each other method over the per-episode CIDEr-D
+   (averaged over seeds): a paired bootstrap and the Wilcoxon signed-rank test.
+   Writes ``table1.md`` and ``table1.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from bila_model import pipeline
+from bila_model.decode import DecodeOptions
+from bila_model.training import TrainOptions
+
+METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam", "rfcm", "sat")
+LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-cam": "NNFCM w/o CAM",
+          "rfcm": "RFCM", "sat": "SAT"}
+TRAINED_AS = {"nnfcm-no-nncm": "nnfcm"}
+"""Methods whose runs are another method's weights (decoded differently)."""
+METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object", "grounded_outcome", "grounded_collision")
+SWEEP_LAMBDA = (0.1, 0.25, 0.5)
+SWEEP_TEMPERATURE = (1.0, 10.0, 100.0)
+SWEEP_K = (16, 64, 128)
+SWEEP_BEAM = (1, 3)
+BOOTSTRAP = 10_000
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    data: str
+    cam: str
+    runs: str
+    out: str
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    epochs: int = 30
+    jobs: int = 2
+
+    def __post_init__(self) -> None:
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"--seeds must be distinct, got {self.seeds}")
+        if self.jobs < 1 or self.epochs < 1:
+            raise ValueError("--jobs and --epochs must be positive")
+
+    def run(self, method: str, seed: int) -> Path:
+        return Path(self.runs) / f"{TRAINED_AS.get(method, method)}-seed{seed}"
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _train_job(spec: TableSpec, method: str, seed: int) -> tuple[str, int, dict]:
+    result = pipeline.train_captioner(spec.data, spec.cam, spec.run(method, seed),
+                                      TrainOptions(epochs=spec.epochs, seed=seed), method, progress=False)
+    return method, seed, result
+
+
+def _test_job(spec: TableSpec, method: str, seed: int, decode: dict, beam: int) -> tuple[str, int, dict]:
+    metrics = pipeline.evaluate(spec.run(method, seed), "test", beam=beam, decode=decode,
+                                tag=f"table-{method}", progress=False)
+    return method, seed, metrics
+
+
+def _pool(spec: TableSpec) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(spec.jobs, mp_context=get_context("spawn"), initializer=_one_thread)
+
+
+def train_all(spec: TableSpec) -> None:
+    """Stage 1: every trained run, skipping the finished ones."""
+    todo = [(m, s) for s in spec.seeds for m in METHODS if m not in TRAINED_AS
+            and pipeline.finished_run(spec.run(m, s), m) is None]
+    if not todo:
+        return
+    with _pool(spec) as pool, tqdm(total=len(todo), desc="train", unit="run") as bar:
+        futures = [pool.submit(_train_job, spec, m, s) for m, s in todo]
+        for future in as_completed(futures):
+            method, seed, result = future.result()
+            bar.update()
+            tqdm.write(f"{method} seed {seed}: best epoch {result['best_epoch']} of {result['epochs']}, "
+                       f"{result['train_seconds'] / 60:.1f} min ({result['stopped']})")
+
+
+def sweep(spec: TableSpec) -> dict:
+    """Stage 2: decoding options chosen on the validation split; cached in ``sweep.json``."""
+    from bila_model.metrics import CaptionScorer
+
+    path = Path(spec.out) / "sweep.json"
+    if path.exists():
+        return json.loads(path.read_text(encoding="utf-8"))
+    rows = []
+    seed = spec.seeds[0]
+    with CaptionScorer() as scorer:
+        model, vocab, config, store = pipeline.load_captioner(spec.run("nnfcm", seed))
+        split = pipeline.load_split(config, vocab, "val", progress=False)
+
+        def score(options: DecodeOptions, method: str, model=model, store=store, config=config) -> float:
+            metrics, _, _ = pipeline.score_split(model, vocab, store, split, options, config["lang"], scorer)
+            rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
+            tqdm.write(f"val {method} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
+            return metrics["CIDEr-D"]
+
+        grid = [DecodeOptions(lam=lam, temperature=t) for lam in SWEEP_LAMBDA for t in SWEEP_TEMPERATURE]
+        best = max(tqdm(grid, desc="sweep lambda x T"), key=lambda o: score(o, "nnfcm"))
+        by_k = {}
+        for k in SWEEP_K:
+            options = dataclasses.replace(best, k=k)
+            cached = _cached(rows, options)
+            by_k[k] = cached if cached is not None else score(options, "nnfcm")
+        best = dataclasses.replace(best, k=max(by_k, key=lambda k: (by_k[k], k == best.k)))
+        knn = {"lam": best.lam, "temperature": best.temperature, "k": best.k}
+        beams = {}
+        for method in METHODS:
+            model, vocab, config, store = pipeline.load_captioner(spec.run(method, seed))
+            decode = _decode_for(method, knn)
+            scores = {b: score(DecodeOptions(**{**config["decode"], **decode, "beam": b}), method, model, store,
+                               config) for b in SWEEP_BEAM}
+            beams[method] = max(scores, key=lambda b: (scores[b], -b))
+    chosen = {"knn": knn, "beam": beams, "rows": rows, "selected_on": f"val split, seed {seed}, CIDEr-D"}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
+    return chosen
+
+
+def _cached(rows: list[dict], options: DecodeOptions) -> float | None:
+    """The CIDEr-D of ``options`` if the sweep already scored it (its first stage used k = 64)."""
+    for row in rows:
+        if row["method"] == "nnfcm" and all(row[k] == v for k, v in asdict(options).items()):
+            return row["CIDEr-D"]
+    return None
+
+
+def _decode_for(method: str, knn: dict) -> dict:
+    return {**knn, "lam": 0.0} if method not in pipeline.KNN_METHODS else dict(knn)
+
+
+def test_all(spec: TableSpec, chosen: dict) -> dict[tuple[str, int], dict]:
+    """Stage 3: every method x seed on test with the chosen options (cached per run)."""
+    results, todo = {}, []
+    for seed in spec.seeds:
+        for method in METHODS:
+            path = spec.run(method, seed) / f"metrics-test-table-{method}.json"
+            decode, beam = _decode_for(method, chosen["knn"]), chosen["beam"][method]
+            if path.exists():
+                cached = json.loads(path.read_text(encoding="utf-8"))
+                if cached["beam"] == beam and all(cached[k] == v for k, v in decode.items()):
+                    results[method, seed] = cached
+                    continue
+            todo.append((method, seed, decode, beam))
+    if todo:
+        with _pool(spec) as pool, tqdm(total=len(todo), desc="test", unit="run") as bar:
+            for future in as_completed([pool.submit(_test_job, spec, *job) for job in todo]):
+                method, seed, _ = future.result()
+                bar.update()
+                path = spec.run(method, seed) / f"metrics-test-table-{method}.json"
+                results[method, seed] = json.loads(path.read_text(encoding="utf-8"))
+    return results
+
+
+# ---- statistics ---------------------------------------------------------------------------
+def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = BOOTSTRAP
+                     ) -> tuple[float, float, float, float]:
+    """Mean of a - b, its 95% bootstrap interval, and the one-sided p-value P(mean(a - b) <= 0)."""
+    diff = a - b
+    means = diff[rng.integers(0, len(diff), (n, len(diff)))].mean(1)
+    low, high = np.quantile(means, [0.025, 0.975])
+    return float(diff.mean()), float(low), float(high), float((means <= 0).mean())
+
+
+def wilcoxon(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sided p-value of the Wilcoxon signed-rank test of a vs b (zero differences dropped)."""
+    from scipy.stats import wilcoxon as scipy_wilcoxon
+
+    diff = a - b
+    if not np.any(diff):
+        return 1.0
+    return float(scipy_wilcoxon(a, b, zero_method="wilcox").pvalue)
+
+
+# ---- the table ----------------------------------------------------------------------------
+def aggregate(spec: TableSpec, results: dict[tuple[str, int], dict]) -> dict:
+    """Mean +- std over seeds per method, and the paired tests of NNFCM against each other method."""
+    table = {}
+    for method in METHODS:
+        runs = [results[method, s] for s in spec.seeds]
+        table[method] = {k: {"mean": float(np.mean([r[k] for r in runs])),
+                             "std": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0}
+                         for k in METRICS if runs[0][k] is not None}
+    episodes = sorted(results["nnfcm", spec.seeds[0]]["per_item"]["CIDEr-D"], key=int)
+
+    def per_episode(method: str) -> np.ndarray:
+        return np.mean([[results[method, s]["per_item"]["CIDEr-D"][e] for e in episodes] for s in spec.seeds], 0)
+
+    full = per_episode("nnfcm")
+    tests = {}
+    for method in METHODS[1:]:
+        other = per_episode(method)
+        mean, low, high, p_boot = paired_bootstrap(full, other, np.random.default_rng(0))
+        tests[method] = {"mean_difference": 100 * mean, "ci95": [100 * low, 100 * high],
+                         "p_bootstrap": p_boot, "p_wilcoxon": wilcoxon(full, other)}
+    return {"methods": table, "tests": tests, "episodes": len(episodes)}
+
+
+def _commit() -> str:
+    try:
+        done = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, check=True)
+        return done.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> Path:
+    """``table1.json`` and ``table1.md``: the numbers first, then how they were made."""
+    out = Path(spec.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"commit": _commit(), "seeds": list(spec.seeds), "epochs": spec.epochs, "data": spec.data,
+            "command": f"make table SEEDS=\"{' '.join(map(str, spec.seeds))}\"", "decode": chosen["knn"],
+            "beam": chosen["beam"], "machine": f"{platform.machine()}, {os.cpu_count()} cores", **timing}
+    (out / "table1.json").write_text(json.dumps({**summary, "meta": meta}, indent=1) + "\n", encoding="utf-8")
+    cols = [k for k in METRICS if k in summary["methods"]["nnfcm"]]
+    names = {"grounded_object": "object acc.", "grounded_outcome": "outcome acc.",
+             "grounded_collision": "collision acc."}
+    lines = [f"# Table 1 on our data ({summary['episodes']} test episodes, {len(spec.seeds)} seeds)", "",
+             "Mean +- standard deviation over seeds; n-gram metrics x100 (pycocoevalcap), grounded "
+             "accuracies in % (from the event record). p: the full model against the row's method, paired "
+             "over test episodes on CIDEr-D (averaged over seeds); one-sided bootstrap and two-sided Wilcoxon.", "",
+             "| method | " + " | ".join(names.get(c, c) for c in cols) + " | dCIDEr-D [95% CI] | p (bootstrap) "
+             "| p (Wilcoxon) |", "|---" * (len(cols) + 4) + "|"]
+    for method in METHODS:
+        row = summary["methods"][method]
+        cells = [f"{row[c]['mean']:.2f} +- {row[c]['std']:.2f}" for c in cols]
+        test = summary["tests"].get(method)
+        extra = (["", "", ""] if test is None else
+                 [f"{test['mean_difference']:+.2f} [{test['ci95'][0]:+.2f}, {test['ci95'][1]:+.2f}]",
+                  f"{test['p_bootstrap']:.4f}", f"{test['p_wilcoxon']:.2g}"])
+        lines.append(f"| {LABELS[method]} | " + " | ".join(cells + extra) + " |")
+    knn = chosen["knn"]
+    lines += ["", "## How it was made", "",
+              f"- Command: `{meta['command']}` (resumable: re-run it after an interruption).",
+              f"- Commit: `{meta['commit']}`; dataset `{Path(spec.data).name}`; seeds {list(spec.seeds)}; "
+              f"up to {spec.epochs} epochs with early stopping on validation loss.",
+              f"- Chosen on the validation split (seed {spec.seeds[0]}, CIDEr-D; `sweep.json`): lambda {knn['lam']}, "
+              f"temperature {knn['temperature']}, k {knn['k']}; beam per method: "
+              + ", ".join(f"{LABELS[m]} {b}" for m, b in chosen["beam"].items()) + ".",
+              f"- Machine: {meta['machine']}; training {timing['train_hours']:.1f} h of run time "
+              f"(jobs of one thread, {spec.jobs} at a time); this command's wall time "
+              f"{timing['wall_minutes']:.0f} min.",
+              ""]
+    (out / "table1.md").write_text("\n".join(lines), encoding="utf-8")
+    return out / "table1.md"
+
+
+def write_figures(spec: TableSpec, n_best: int = 3, n_worst: int = 3) -> None:
+    """``error_analysis.md`` of the full model's 50 lowest-CIDEr-D test episodes (first seed), and
+    qualitative figures of the first seed's runs in ``figures/``."""
+    from bila_model.analysis import run_error_analysis, write_error_analysis
+    from bila_model.figures import figures_for_runs
+
+    seed = spec.seeds[0]
+    full = spec.run("nnfcm", seed)
+    n = min(50, len(json.loads((full / "predictions-test-table-nnfcm.json").read_text(encoding="utf-8"))))
+    write_error_analysis(run_error_analysis(full, "test-table-nnfcm", n, spec.data), spec.out)
+    figures = Path(spec.out) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    figures_for_runs(spec.data, spec.cam, {LABELS[m]: spec.run(m, seed) for m in METHODS}, LABELS["nnfcm"],
+                     figures, {LABELS[m]: f"test-table-{m}" for m in METHODS}, n_best, n_worst)
+
+
+def make_table(spec: TableSpec) -> Path:
+    """All stages; each skips what is already done."""
+    start = time.perf_counter()
+    train_all(spec)
+    chosen = sweep(spec)
+    results = test_all(spec, chosen)
+    summary = aggregate(spec, results)
+    write_figures(spec)
+    train_seconds = sum(pipeline.finished_run(spec.run(m, s), m)["train_seconds"]
+                        for s in spec.seeds for m in METHODS if m not in TRAINED_AS)
+    timing = {"train_hours": train_seconds / 3600, "wall_minutes": (time.perf_counter() - start) / 60}
+    return write_table(spec, summary, chosen, timing)
