@@ -9,8 +9,8 @@ where it stopped (re-run the same command):
    decoding differs), so it is NNFCM's weights decoded with lambda = 0: the
    ablation isolates the NNCM.
 2. Sweep on the validation split only: the NNCM's lambda, temperature and k on
-   seed 0's NNFCM (greedy), then greedy vs beam 3 for every method on its seed-0
-   run. Saved as ``sweep.json``.
+   the first seed's NNFCM (greedy; ``sweep-knn.json``, which needs only that run),
+   then greedy vs beam 3 for every method on its first-seed run (``sweep.json``).
 3. Test: every method x seed decoded with the chosen options
    (``metrics-test-table.json`` in each run).
 4. Aggregate: mean +- std over seeds of the corpus metrics, and paired tests of
@@ -49,6 +49,9 @@ SWEEP_LAMBDA = (0.1, 0.25, 0.5)
 SWEEP_TEMPERATURE = (1.0, 10.0, 100.0)
 SWEEP_K = (16, 64, 128)
 SWEEP_BEAM = (1, 3)
+SWEEP_EPISODES = 200
+"""The sweep decodes the first 200 validation episodes: ~20 decodings with exact kNN search over
+the whole split would take longer than training a run on 2 cores."""
 BOOTSTRAP = 10_000
 
 
@@ -109,53 +112,69 @@ def train_all(spec: TableSpec) -> None:
                        f"{result['train_seconds'] / 60:.1f} min ({result['stopped']})")
 
 
-def sweep(spec: TableSpec) -> dict:
-    """Stage 2: decoding options chosen on the validation split; cached in ``sweep.json``."""
+class _ValScorer:
+    """Decodes the validation episodes (loaded once; the same inputs for every method) with any run
+    and options, and keeps every row scored."""
+
+    def __init__(self, spec: TableSpec, scorer) -> None:
+        self.spec, self.scorer, self.rows = spec, scorer, []
+        _, vocab, config, _ = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
+        self.split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
+
+    def __call__(self, method: str, options: DecodeOptions) -> float:
+        for row in self.rows:
+            if row["method"] == method and all(row[k] == v for k, v in asdict(options).items()):
+                return row["CIDEr-D"]
+        model, vocab, config, store = pipeline.load_captioner(self.spec.run(method, self.spec.seeds[0]))
+        metrics, _, _ = pipeline.score_split(model, vocab, store, self.split, options, config["lang"], self.scorer)
+        self.rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
+        tqdm.write(f"val {method} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
+        return metrics["CIDEr-D"]
+
+
+def sweep_knn(spec: TableSpec) -> dict:
+    """Stage 2a: the NNCM's lambda x temperature (k = 64), then k, on the first seed's NNFCM, greedy,
+    on the validation split; cached in ``sweep-knn.json``. Needs only that one run."""
     from bila_model.metrics import CaptionScorer
 
-    path = Path(spec.out) / "sweep.json"
+    path = Path(spec.out) / "sweep-knn.json"
     if path.exists():
         return json.loads(path.read_text(encoding="utf-8"))
-    rows = []
-    seed = spec.seeds[0]
     with CaptionScorer() as scorer:
-        model, vocab, config, store = pipeline.load_captioner(spec.run("nnfcm", seed))
-        split = pipeline.load_split(config, vocab, "val", progress=False)
-
-        def score(options: DecodeOptions, method: str, model=model, store=store, config=config) -> float:
-            metrics, _, _ = pipeline.score_split(model, vocab, store, split, options, config["lang"], scorer)
-            rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
-            tqdm.write(f"val {method} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
-            return metrics["CIDEr-D"]
-
+        score = _ValScorer(spec, scorer)
         grid = [DecodeOptions(lam=lam, temperature=t) for lam in SWEEP_LAMBDA for t in SWEEP_TEMPERATURE]
-        best = max(tqdm(grid, desc="sweep lambda x T"), key=lambda o: score(o, "nnfcm"))
-        by_k = {}
-        for k in SWEEP_K:
-            options = dataclasses.replace(best, k=k)
-            cached = _cached(rows, options)
-            by_k[k] = cached if cached is not None else score(options, "nnfcm")
+        best = max(tqdm(grid, desc="sweep lambda x T"), key=lambda o: score("nnfcm", o))
+        by_k = {k: score("nnfcm", dataclasses.replace(best, k=k)) for k in SWEEP_K}
         best = dataclasses.replace(best, k=max(by_k, key=lambda k: (by_k[k], k == best.k)))
-        knn = {"lam": best.lam, "temperature": best.temperature, "k": best.k}
-        beams = {}
-        for method in METHODS:
-            model, vocab, config, store = pipeline.load_captioner(spec.run(method, seed))
-            decode = _decode_for(method, knn)
-            scores = {b: score(DecodeOptions(**{**config["decode"], **decode, "beam": b}), method, model, store,
-                               config) for b in SWEEP_BEAM}
-            beams[method] = max(scores, key=lambda b: (scores[b], -b))
-    chosen = {"knn": knn, "beam": beams, "rows": rows, "selected_on": f"val split, seed {seed}, CIDEr-D"}
+    chosen = {"knn": {"lam": best.lam, "temperature": best.temperature, "k": best.k}, "rows": score.rows,
+              "selected_on": f"first {SWEEP_EPISODES} val episodes, {spec.run('nnfcm', spec.seeds[0]).name}, "
+                             "greedy, CIDEr-D"}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
     return chosen
 
 
-def _cached(rows: list[dict], options: DecodeOptions) -> float | None:
-    """The CIDEr-D of ``options`` if the sweep already scored it (its first stage used k = 64)."""
-    for row in rows:
-        if row["method"] == "nnfcm" and all(row[k] == v for k, v in asdict(options).items()):
-            return row["CIDEr-D"]
-    return None
+def sweep(spec: TableSpec) -> dict:
+    """Stage 2: `sweep_knn`, then greedy vs beam 3 for each method on its first-seed run (validation
+    split, CIDEr-D); cached in ``sweep.json``."""
+    from bila_model.metrics import CaptionScorer
+
+    path = Path(spec.out) / "sweep.json"
+    if path.exists():
+        return json.loads(path.read_text(encoding="utf-8"))
+    knn = sweep_knn(spec)
+    beams = {}
+    with CaptionScorer() as scorer:
+        score = _ValScorer(spec, scorer)
+        score.rows = list(knn["rows"])
+        for method in METHODS:
+            decode = {**asdict(DecodeOptions()), **_decode_for(method, knn["knn"])}
+            by_beam = {b: score(method, DecodeOptions(**{**decode, "beam": b})) for b in SWEEP_BEAM}
+            beams[method] = max(by_beam, key=lambda b: (by_beam[b], -b))
+    chosen = {"knn": knn["knn"], "beam": beams, "rows": score.rows,
+              "selected_on": f"first {SWEEP_EPISODES} val episodes, seed {spec.seeds[0]}, CIDEr-D"}
+    path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
+    return chosen
 
 
 def _decode_for(method: str, knn: dict) -> dict:

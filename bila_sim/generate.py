@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from bila_sim import __version__
+from bila_sim import __version__, render
 from bila_sim.config import GeneratorConfig
 from bila_sim.dataset import (
     FORMAT,
@@ -225,7 +225,10 @@ def _run_jobs(jobs: list[_Job], workers: int, attempts: int, progress: bool) -> 
     total = ShardStats()
     if not jobs:
         return total
-    context = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    # Fork starts workers fastest, but a child forked after this process rendered (a notebook that
+    # previewed a scene) inherits a GL context it cannot use and hangs in EGL: spawn then.
+    fork = sys.platform.startswith("linux") and not render.has_gl_context()
+    context = mp.get_context("fork" if fork else "spawn")
     ticks = context.Queue()
     bar = tqdm(total=attempts, unit="ep", disable=not progress, smoothing=0.05)
     with context.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(ticks,)) as pool:

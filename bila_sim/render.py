@@ -25,6 +25,11 @@ HEADLESS_HINT = ("set MUJOCO_GL=egl before Python starts (the Makefile and tests
                  "and install Mesa's EGL (apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)")
 
 
+def has_gl_context() -> bool:
+    """Whether this process has made its GL context: a child forked from it could not render."""
+    return _GL_CONTEXT is not None
+
+
 def _gl_context():
     """The process-wide GL context, created and made current on first use."""
     global _GL_CONTEXT

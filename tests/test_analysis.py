@@ -263,7 +263,7 @@ def test_figures_for_runs_pick_wins_and_losses(tiny, episodes, tmp_path):
     index = (out / "index.md").read_text()
     assert f"| [episode-{last}.png](episode-{last}.png) | {last} | full model wins most |" in index
     assert "full model loses most | -3.000 | 0.000 | 3.000 |" in index
-    with pytest.raises(ValueError, match="episode 10000 is not in the test predictions"):
+    with pytest.raises(ValueError, match="episode 10000 is not in the test-beam1 predictions"):
         figures_for_runs(tiny / "data", tiny / "cam", runs, "NNFCM", out, episodes=[10_000])
 
 

@@ -216,3 +216,24 @@ def test_asking_for_fewer_episodes_than_were_made_loses_nothing(dataset, tmp_pat
     with pytest.raises(ConfigError, match="beyond --episodes 4"):
         generate(copy, 4, 1, 3, SMALL, progress=False)
     assert _files(copy) == _files(dataset)
+
+
+def test_generating_after_rendering_in_the_same_process_does_not_hang(tmp_path):
+    """A notebook previews a scene, then generates with workers: a forked worker would inherit the GL
+    context and hang in EGL, so such a process spawns its workers."""
+    script = tmp_path / "render_then_generate.py"
+    script.write_text("\n".join([
+        "import sys",
+        "from bila_sim.config import GeneratorConfig",
+        "from bila_sim.generate import generate",
+        "from bila_sim.scene import make_scene",
+        "if __name__ == '__main__':",
+        "    scene = make_scene(0, destination='desk')",
+        "    scene.observe()",
+        "    scene.close()",
+        "    print(generate(sys.argv[1], 4, 2, 0, GeneratorConfig(), progress=False).stats.episodes)",
+    ]) + "\n")
+    done = subprocess.run([sys.executable, str(script), str(tmp_path / "out")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert DatasetDir(tmp_path / "out").manifest["episodes"] == int(done.stdout.split()[-1])
