@@ -11,7 +11,9 @@ SAT (Xu et al., "Show, Attend and Tell"): an LSTM whose soft attention reads
 the annotation vectors (the 7x7 grid and the target tokens), with the gating
 scalar beta = sigmoid(f_beta(h_{t-1})), the deep output layer, initial states
 from the mean annotation, and the doubly stochastic regulariser
-sum_i (1 - sum_t alpha_ti)^2 (weight 1, as in the paper).
+sum_i (1 - sum_t alpha_ti)^2 (weight 1 against the caption's summed log-likelihood,
+as in the paper: divided by the caption's length beside our per-token mean CE; at
+full weight against the mean it forced uniform attention and one generic sentence).
 
 RFCM (Kambara et al.'s relational future captioning model): a relational
 self-attention encoder over all visual tokens, whose attention logits carry a
@@ -103,7 +105,9 @@ class SAT(nn.Module):
         logits, _, alphas = self.run(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
         valid = (tokens[:, :-1] != PAD).float()[..., None]
-        coverage = ((1.0 - (alphas * valid).sum(1)) ** 2).sum(-1).mean()
+        # Xu et al. add the regulariser to the caption's summed log-likelihood; our CE is a mean over
+        # tokens, so the term is divided by the caption's length to keep their balance between the two.
+        coverage = (((1.0 - (alphas * valid).sum(1)) ** 2).sum(-1) / valid.sum((1, 2))).mean()
         return {"loss": ce + ATTENTION_REGULARISER * coverage, "ce": ce, "coverage": coverage}
 
 

@@ -16,7 +16,9 @@ where it stopped (re-run the same command):
 4. Aggregate: mean +- std over seeds of the corpus metrics, and paired tests of
    the full model against each other method over the per-episode CIDEr-D
    (averaged over seeds): a paired bootstrap and the Wilcoxon signed-rank test.
-   Writes ``table1.md`` and ``table1.json``.
+   Writes ``table1.md`` and ``table1.json``, with `knn_diagnosis` (what the
+   datastore adds to the model, teacher-forced on validation).
+5. ``error_analysis.md`` and ``figures/`` of the first seed's runs.
 """
 
 from __future__ import annotations
@@ -117,7 +119,9 @@ class _ValScorer:
     and options, and keeps every row scored."""
 
     def __init__(self, spec: TableSpec, scorer) -> None:
-        self.spec, self.scorer, self.rows = spec, scorer, []
+        self.spec, self.scorer = spec, scorer
+        self.path = Path(spec.out) / "sweep-rows.json"  # every decoding scored so far: a sweep resumes
+        self.rows = json.loads(self.path.read_text(encoding="utf-8")) if self.path.exists() else []
         _, vocab, config, _ = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
         self.split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
 
@@ -128,6 +132,8 @@ class _ValScorer:
         model, vocab, config, store = pipeline.load_captioner(self.spec.run(method, self.spec.seeds[0]))
         metrics, _, _ = pipeline.score_split(model, vocab, store, self.split, options, config["lang"], self.scorer)
         self.rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text(json.dumps(self.rows, indent=1) + "\n", encoding="utf-8")
         tqdm.write(f"val {method} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
         return metrics["CIDEr-D"]
 
@@ -166,7 +172,6 @@ def sweep(spec: TableSpec) -> dict:
     beams = {}
     with CaptionScorer() as scorer:
         score = _ValScorer(spec, scorer)
-        score.rows = list(knn["rows"])
         for method in METHODS:
             decode = {**asdict(DecodeOptions()), **_decode_for(method, knn["knn"])}
             by_beam = {b: score(method, DecodeOptions(**{**decode, "beam": b})) for b in SWEEP_BEAM}
@@ -202,6 +207,46 @@ def test_all(spec: TableSpec, chosen: dict) -> dict[tuple[str, int], dict]:
                 path = spec.run(method, seed) / f"metrics-test-table-{method}.json"
                 results[method, seed] = json.loads(path.read_text(encoding="utf-8"))
     return results
+
+
+def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
+    """What the datastore knows: teacher-forced next-token accuracy and NLL on the sweep's validation
+    episodes (first reference) of the model alone, of p_knn alone and of the chosen mix, and how often
+    the gold token is among the neighbours' values. Cached in ``diagnosis.json``."""
+    import torch
+    from torch.nn import functional as F
+
+    from bila_model.data import PAD
+    from bila_model.knn import knn_distribution, mix_log_probs
+
+    path = Path(spec.out) / "diagnosis.json"
+    if path.exists():
+        return json.loads(path.read_text(encoding="utf-8"))
+    model, vocab, config, store = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
+    split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
+    sums = dict.fromkeys(("tokens", "acc_model", "acc_knn", "acc_mix", "nll_model", "nll_mix", "gold_in_knn"), 0.0)
+    with torch.no_grad():
+        for rows in pipeline.batches(len(split.data.index), 32, None):
+            batch = pipeline.captioner_batch(split.data, rows)
+            logits, z, _ = model.decode(pipeline.encode_batch(model, batch), batch["tokens"][:, :-1])
+            gold = batch["tokens"][:, 1:]
+            keep = gold != PAD
+            log_p, gold = F.log_softmax(logits[keep], dim=-1), gold[keep]
+            dist, values = store.search(z[keep], knn["k"])
+            p_knn = knn_distribution(dist, values, store.vocab_size, knn["temperature"])
+            mix = mix_log_probs(log_p, p_knn, knn["lam"])
+            pick = gold[:, None]
+            sums["tokens"] += len(gold)
+            sums["acc_model"] += float((log_p.argmax(-1) == gold).sum())
+            sums["acc_knn"] += float((p_knn.argmax(-1) == gold).sum())
+            sums["acc_mix"] += float((mix.argmax(-1) == gold).sum())
+            sums["nll_model"] -= float(log_p.gather(1, pick).sum())
+            sums["nll_mix"] -= float(mix.gather(1, pick).sum())
+            sums["gold_in_knn"] += float((values == pick).any(1).sum())
+    n = sums.pop("tokens")
+    result = {"tokens": int(n), **{k: v / n for k, v in sums.items()}, "knn": knn}
+    path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    return result
 
 
 # ---- statistics ---------------------------------------------------------------------------
@@ -268,21 +313,31 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
     cols = [k for k in METRICS if k in summary["methods"]["nnfcm"]]
     names = {"grounded_object": "object acc.", "grounded_outcome": "outcome acc.",
              "grounded_collision": "collision acc."}
-    lines = [f"# Table 1 on our data ({summary['episodes']} test episodes, {len(spec.seeds)} seeds)", "",
-             "Mean +- standard deviation over seeds; n-gram metrics x100 (pycocoevalcap), grounded "
+    seeds = f"{len(spec.seeds)} seed" + "s" * (len(spec.seeds) > 1)
+    lines = [f"# Table 1 on our data ({summary['episodes']} test episodes, {seeds})", "",
+             ("Mean +- standard deviation over seeds" if len(spec.seeds) > 1 else "One seed")
+             + "; n-gram metrics x100 (pycocoevalcap), grounded "
              "accuracies in % (from the event record). p: the full model against the row's method, paired "
              "over test episodes on CIDEr-D (averaged over seeds); one-sided bootstrap and two-sided Wilcoxon.", "",
              "| method | " + " | ".join(names.get(c, c) for c in cols) + " | dCIDEr-D [95% CI] | p (bootstrap) "
              "| p (Wilcoxon) |", "|---" * (len(cols) + 4) + "|"]
     for method in METHODS:
         row = summary["methods"][method]
-        cells = [f"{row[c]['mean']:.2f} +- {row[c]['std']:.2f}" for c in cols]
+        cells = [f"{row[c]['mean']:.2f}" + (f" +- {row[c]['std']:.2f}" if len(spec.seeds) > 1 else "") for c in cols]
         test = summary["tests"].get(method)
         extra = (["", "", ""] if test is None else
                  [f"{test['mean_difference']:+.2f} [{test['ci95'][0]:+.2f}, {test['ci95'][1]:+.2f}]",
                   f"{test['p_bootstrap']:.4f}", f"{test['p_wilcoxon']:.2g}"])
         lines.append(f"| {LABELS[method]} | " + " | ".join(cells + extra) + " |")
     knn = chosen["knn"]
+    diagnosis = summary.get("diagnosis")
+    if diagnosis:
+        lines += ["", "## What the datastore adds", "",
+                  f"Teacher-forced on {diagnosis['tokens']} next tokens of validation episodes (`diagnosis.json`): "
+                  f"accuracy {100 * diagnosis['acc_model']:.1f} % for the model alone, "
+                  f"{100 * diagnosis['acc_knn']:.1f} % for p_knn alone, {100 * diagnosis['acc_mix']:.1f} % mixed; "
+                  f"NLL {diagnosis['nll_model']:.3f} -> {diagnosis['nll_mix']:.3f} nats; the gold token is among "
+                  f"the {knn['k']} neighbours' tokens {100 * diagnosis['gold_in_knn']:.1f} % of the time."]
     lines += ["", "## How it was made", "",
               f"- Command: `{meta['command']}` (resumable: re-run it after an interruption).",
               f"- Commit: `{meta['commit']}`; dataset `{Path(spec.data).name}`; seeds {list(spec.seeds)}; "
@@ -321,6 +376,7 @@ def make_table(spec: TableSpec) -> Path:
     chosen = sweep(spec)
     results = test_all(spec, chosen)
     summary = aggregate(spec, results)
+    summary["diagnosis"] = knn_diagnosis(spec, chosen["knn"])
     write_figures(spec)
     train_seconds = sum(pipeline.finished_run(spec.run(m, s), m)["train_seconds"]
                         for s in spec.seeds for m in METHODS if m not in TRAINED_AS)
