@@ -31,7 +31,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from bila_model.data import PAD
-from bila_model.nnfcm import IMAGE_GRID, CaptionerConfig, Encoded, VisualTokens, token_cross_entropy
+from bila_model.nnfcm import IMAGE_GRID, CaptionerConfig, Encoded, VisualTokens, encode_batch, token_cross_entropy
 
 ATTENTION_REGULARISER = 1.0
 """Weight of SAT's doubly stochastic attention term (Xu et al. use 1)."""
@@ -99,8 +99,7 @@ class SAT(nn.Module):
         return logits[:, -1], states[:, -1]
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        enc = self.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
-                          batch["boxes"], batch["box_code"], batch["box_mask"])
+        enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _, alphas = self.run(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
@@ -216,8 +215,7 @@ class RFCM(nn.Module):
         return logits[:, -1], states[:, -1]
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        enc = self.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
-                          batch["boxes"], batch["box_code"], batch["box_mask"])
+        enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _, _ = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])

@@ -261,8 +261,7 @@ class NNFCM(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms for a batch with ``tokens`` (B, T) starting with <bos>."""
-        enc = self.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
-                          batch["boxes"], batch["box_code"], batch["box_mask"])
+        enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _, h_mul = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
@@ -271,6 +270,15 @@ class NNFCM(nn.Module):
         nce = info_nce(self.image_vec(enc.image_vector), self.text_vec(text), self.logit_scale)
         loss = self.config.lambda_ce * ce + self.config.lambda_nce * nce
         return {"loss": loss, "ce": ce, "nce": nce}
+
+
+INPUTS = ("features", "attention", "placement", "target_map", "boxes", "box_code", "box_mask")
+"""The batch keys every captioner's ``encode`` takes, in order (see `VisualTokens.forward`)."""
+
+
+def encode_batch(model: CaptionModel, batch: dict[str, torch.Tensor]) -> Encoded:
+    """``model.encode`` of a batch dict holding `INPUTS` (and anything else, e.g. ``tokens``)."""
+    return model.encode(*(batch[k] for k in INPUTS))
 
 
 def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor) -> torch.Tensor:

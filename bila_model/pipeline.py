@@ -39,7 +39,7 @@ from bila_model.data import (
 )
 from bila_model.decode import DecodeOptions, generate
 from bila_model.knn import Datastore, DatastoreBuilder
-from bila_model.nnfcm import NNFCM, CaptionerConfig, CaptionModel
+from bila_model.nnfcm import NNFCM, CaptionerConfig, CaptionModel, encode_batch
 from bila_model.training import TrainOptions, batches, fit
 from bila_sim.dataset import DatasetDir
 
@@ -247,11 +247,6 @@ def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
     if method == "sat":
         return SAT(config)
     return NNFCM(dataclasses.replace(config, use_cam=method != "nnfcm-no-cam"))
-
-
-def encode_batch(model: CaptionModel, batch: dict[str, torch.Tensor]):
-    return model.encode(batch["features"], batch["attention"], batch["placement"], batch["target_map"],
-                        batch["boxes"], batch["box_code"], batch["box_mask"])
 
 
 def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, options: TrainOptions,

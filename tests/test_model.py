@@ -109,8 +109,7 @@ def test_the_captioner_overfits_eight_samples(method):
     model.eval()
     with torch.no_grad():
         assert float(model(batch)["ce"]) < 0.02
-        enc = model.encode(*(batch[k] for k in ("features", "attention", "placement", "target_map", "boxes",
-                                                "box_code", "box_mask")))
+        enc = pipeline.encode_batch(model, batch)
         for beam in (1, 3):
             decoded = generate(model, enc, DecodeOptions(beam=beam, max_len=10))
             assert decoded == [c[1:-1] for c in captions]
