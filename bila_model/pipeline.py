@@ -238,10 +238,14 @@ def captioner_batch(data: CaptionData, rows: np.ndarray, choice: list[int] | Non
     return batch
 
 
-def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
-    """The model of ``method``: all share `encode` / `decode` / `forward` (see `bila_model.baselines`)."""
+def check_method(method: str) -> None:
     if method not in METHODS:
         raise RunError(f"unknown method {method!r}; valid methods are: {', '.join(METHODS)}")
+
+
+def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
+    """The model of ``method``: all share `encode` / `decode` / `forward` (see `bila_model.baselines`)."""
+    check_method(method)
     if method == "rfcm":
         return RFCM(config)
     if method == "sat":
@@ -253,7 +257,7 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
                     method: str = "nnfcm", lang: str = "en", limit: int | None = None,
                     progress: bool = True) -> dict:
     """Train a captioner on the ``caption`` split with the frozen CAM; build its datastore."""
-    build_captioner(method, CaptionerConfig(vocab_size=4))  # an unknown method fails before any work
+    check_method(method)  # before any work
     run = Path(run)
     cam, cam_config = load_cam(cam_run)
     splits = DatasetDir(data_dir).splits()["caption"]

@@ -41,7 +41,7 @@ from bila_model import pipeline
 from bila_model.decode import DecodeOptions
 from bila_model.training import TrainOptions
 
-METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam", "rfcm", "sat")
+METHODS = pipeline.METHODS
 LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-cam": "NNFCM w/o CAM",
           "rfcm": "RFCM", "sat": "SAT"}
 TRAINED_AS = {"nnfcm-no-nncm": "nnfcm"}
@@ -122,6 +122,7 @@ class _ValScorer:
         self.spec, self.scorer = spec, scorer
         self.path = Path(spec.out) / "sweep-rows.json"  # every decoding scored so far: a sweep resumes
         self.rows = json.loads(self.path.read_text(encoding="utf-8")) if self.path.exists() else []
+        self.loaded: dict[str, tuple] = {}  # method -> its first-seed run (model, vocab, config, datastore)
         _, vocab, config, _ = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
         self.split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
 
@@ -129,7 +130,9 @@ class _ValScorer:
         for row in self.rows:
             if row["method"] == method and all(row[k] == v for k, v in asdict(options).items()):
                 return row["CIDEr-D"]
-        model, vocab, config, store = pipeline.load_captioner(self.spec.run(method, self.spec.seeds[0]))
+        if method not in self.loaded:
+            self.loaded[method] = pipeline.load_captioner(self.spec.run(method, self.spec.seeds[0]))
+        model, vocab, config, store = self.loaded[method]
         metrics, _, _ = pipeline.score_split(model, vocab, store, self.split, options, config["lang"], self.scorer)
         self.rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
         self.path.parent.mkdir(parents=True, exist_ok=True)

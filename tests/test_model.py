@@ -234,3 +234,9 @@ def test_caption_a_stored_episode_and_a_live_scene(tiny_runs, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "bila_model.cli", "caption", "--run", str(root / "cap"),
                           "--episode", f"{root / 'data'}:9999"], capture_output=True, text=True)
     assert bad.returncode == 2 and "out of range" in bad.stderr
+
+
+def test_an_unknown_method_is_refused_before_any_work(tmp_path):
+    with pytest.raises(pipeline.RunError, match="valid methods are: nnfcm, "):
+        pipeline.train_captioner(tmp_path / "no-data", tmp_path / "no-cam", tmp_path / "run", TrainOptions(), "bogus")
+    assert not (tmp_path / "run").exists()
