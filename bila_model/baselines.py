@@ -103,7 +103,7 @@ class SAT(nn.Module):
         tokens = batch["tokens"]
         logits, _, alphas = self.run(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
-        valid = (tokens[:, :-1] != PAD).float()[..., None]
+        valid = (tokens[:, 1:] != PAD).float()[..., None]  # the steps that predict a token, <eos> included
         # Xu et al. add the regulariser to the caption's summed log-likelihood; our CE is a mean over
         # tokens, so the term is divided by the caption's length to keep their balance between the two.
         coverage = (((1.0 - (alphas * valid).sum(1)) ** 2).sum(-1) / valid.sum((1, 2))).mean()

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from bila_model import pipeline
-from bila_model.data import BOS, EOS, Vocabulary, english_tokens, load_arrays
+from bila_model.data import BOS, EOS, PAD, Vocabulary, english_tokens, load_arrays
 from bila_model.decode import DecodeOptions, generate
 from bila_model.nnfcm import CaptionerConfig, roi_pool
 from bila_model.training import TrainOptions, generalization_loss
@@ -154,6 +154,21 @@ def test_the_baselines_see_no_cam_map():
         with torch.no_grad():
             outs = [model.decode(pipeline.encode_batch(model, b), tokens)[0] for b in (batch, other)]
         assert torch.equal(outs[0], outs[1]) == same, method
+
+
+def test_sat_attention_regulariser_counts_the_predicting_steps_whatever_the_padding():
+    """A caption's coverage term is the same alone and padded in a batch beside a longer one."""
+    g = torch.Generator().manual_seed(3)
+    torch.manual_seed(0)
+    model = pipeline.build_captioner("sat", TINY).eval()
+    batch = _features(2, g)
+    short, long = [BOS, 5, 6, EOS], [BOS, 5, 6, 7, 8, 9, EOS]
+    batch["tokens"] = torch.tensor([short + [PAD] * 3, long])
+    with torch.no_grad():
+        both = float(model(batch)["coverage"])
+        alone = [float(model({**{k: v[i:i + 1] for k, v in batch.items() if k != "tokens"},
+                              "tokens": torch.tensor([c])})["coverage"]) for i, c in enumerate((short, long))]
+    assert both == pytest.approx(sum(alone) / 2, rel=1e-5)
 
 
 def test_relative_geometry_of_box_pairs():
