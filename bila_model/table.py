@@ -8,9 +8,9 @@ where it stopped (re-run the same command):
    job). ``nnfcm-no-nncm`` trains exactly what ``nnfcm`` trains (only its
    decoding differs), so it is NNFCM's weights decoded with lambda = 0: the
    ablation isolates the NNCM.
-2. Sweep on the validation split only: the NNCM's lambda, temperature and k on
-   the first seed's NNFCM (greedy; ``sweep-knn.json``, which needs only that run),
-   then greedy vs beam 3 for every method on its first-seed run (``sweep.json``).
+2. Sweep on the validation split only: the NNCM's lambda x temperature x beam,
+   then k, on the first seed's NNFCM (``sweep-knn.json``, which needs only that
+   run), then greedy vs beam 3 for every method on its first-seed run (``sweep.json``).
 3. Test: every method x seed decoded with the chosen options
    (``metrics-test-table.json`` in each run).
 4. Aggregate: mean +- std over seeds of the corpus metrics, and paired tests of
@@ -47,13 +47,13 @@ LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-
 TRAINED_AS = {"nnfcm-no-nncm": "nnfcm"}
 """Methods whose runs are another method's weights (decoded differently)."""
 METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object", "grounded_outcome", "grounded_collision")
-SWEEP_LAMBDA = (0.1, 0.25, 0.5)
-SWEEP_TEMPERATURE = (1.0, 10.0, 100.0)
-SWEEP_K = (16, 64, 128)
+SWEEP_LAMBDA = (0.1, 0.25, 0.5, 0.75)
+SWEEP_TEMPERATURE = (1.0, 10.0, 100.0, 1000.0)
+SWEEP_K = (16, 64, 128, 256)
 SWEEP_BEAM = (1, 3)
 SWEEP_EPISODES = 200
-"""The sweep decodes the first 200 validation episodes: ~20 decodings with exact kNN search over
-the whole split would take longer than training a run on 2 cores."""
+"""The sweep decodes the first 200 validation episodes: its ~45 decodings, most with exact kNN
+search, would take longer than training all of a seed's runs over the whole split on 2 cores."""
 BOOTSTRAP = 10_000
 
 
@@ -142,22 +142,31 @@ class _ValScorer:
 
 
 def sweep_knn(spec: TableSpec) -> dict:
-    """Stage 2a: the NNCM's lambda x temperature (k = 64), then k, on the first seed's NNFCM, greedy,
-    on the validation split; cached in ``sweep-knn.json``. Needs only that one run."""
+    """Stage 2a: the NNCM's lambda x temperature x beam (k = 64), then k, on the first seed's NNFCM,
+    on the validation split; cached in ``sweep-knn.json``. Needs only that one run.
+
+    The beam is in the grid because the datastore and beam search interact: on our data kNN mixing
+    helps greedy decoding much more than beam decoding, so choosing lambda greedily and the beam after
+    would pick a lambda tuned for a decoder the table does not use.
+    """
     from bila_model.metrics import CaptionScorer
 
     path = Path(spec.out) / "sweep-knn.json"
-    if path.exists():
-        return json.loads(path.read_text(encoding="utf-8"))
+    grid = {"lam": list(SWEEP_LAMBDA), "temperature": list(SWEEP_TEMPERATURE), "beam": list(SWEEP_BEAM),
+            "k": list(SWEEP_K)}
+    cached = _cached(path, grid=grid)
+    if cached is not None:
+        return cached
     with CaptionScorer() as scorer:
         score = _ValScorer(spec, scorer)
-        grid = [DecodeOptions(lam=lam, temperature=t) for lam in SWEEP_LAMBDA for t in SWEEP_TEMPERATURE]
-        best = max(tqdm(grid, desc="sweep lambda x T"), key=lambda o: score("nnfcm", o))
+        options = [DecodeOptions(lam=lam, temperature=t, beam=b)
+                   for b in SWEEP_BEAM for lam in SWEEP_LAMBDA for t in SWEEP_TEMPERATURE]
+        best = max(tqdm(options, desc="sweep lambda x T x beam"), key=lambda o: score("nnfcm", o))
         by_k = {k: score("nnfcm", dataclasses.replace(best, k=k)) for k in SWEEP_K}
         best = dataclasses.replace(best, k=max(by_k, key=lambda k: (by_k[k], k == best.k)))
-    chosen = {"knn": {"lam": best.lam, "temperature": best.temperature, "k": best.k}, "rows": score.rows,
-              "selected_on": f"first {SWEEP_EPISODES} val episodes, {spec.run('nnfcm', spec.seeds[0]).name}, "
-                             "greedy, CIDEr-D"}
+    chosen = {"knn": {"lam": best.lam, "temperature": best.temperature, "k": best.k}, "beam": best.beam,
+              "grid": grid, "rows": score.rows, "selected_on": f"first {SWEEP_EPISODES} val episodes, "
+                                                 f"{spec.run('nnfcm', spec.seeds[0]).name}, CIDEr-D"}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
     return chosen
@@ -169,9 +178,10 @@ def sweep(spec: TableSpec) -> dict:
     from bila_model.metrics import CaptionScorer
 
     path = Path(spec.out) / "sweep.json"
-    if path.exists():
-        return json.loads(path.read_text(encoding="utf-8"))
     knn = sweep_knn(spec)
+    cached = _cached(path, knn=knn["knn"], grid=knn["grid"], beams=list(SWEEP_BEAM))
+    if cached is not None:
+        return cached
     beams = {}
     with CaptionScorer() as scorer:
         score = _ValScorer(spec, scorer)
@@ -179,14 +189,27 @@ def sweep(spec: TableSpec) -> dict:
             decode = {**asdict(DecodeOptions()), **_decode_for(method, knn["knn"])}
             by_beam = {b: score(method, DecodeOptions(**{**decode, "beam": b})) for b in SWEEP_BEAM}
             beams[method] = max(by_beam, key=lambda b: (by_beam[b], -b))
-    chosen = {"knn": knn["knn"], "beam": beams, "rows": score.rows,
+    chosen = {"knn": knn["knn"], "grid": knn["grid"], "beams": list(SWEEP_BEAM), "beam": beams, "rows": score.rows,
               "selected_on": f"first {SWEEP_EPISODES} val episodes, seed {spec.seeds[0]}, CIDEr-D"}
     path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
     return chosen
 
 
+def _cached(path: Path, **made_with) -> dict | None:
+    """The stage's cached result, or None when it is missing or was made with other settings (a
+    changed grid or choice re-runs the stage; the decodings already scored are kept)."""
+    if not path.exists():
+        return None
+    cached = json.loads(path.read_text(encoding="utf-8"))
+    return cached if all(cached.get(k) == v for k, v in made_with.items()) else None
+
+
 def _decode_for(method: str, knn: dict) -> dict:
-    return {**knn, "lam": 0.0} if method not in pipeline.KNN_METHODS else dict(knn)
+    """The NNCM options a method decodes with: the chosen ones, or none (lambda 0 and the defaults, so that
+    a new kNN choice leaves the other methods' cached results valid)."""
+    if method in pipeline.KNN_METHODS:
+        return dict(knn)
+    return {"lam": 0.0, "temperature": DecodeOptions.temperature, "k": DecodeOptions.k}
 
 
 def test_all(spec: TableSpec, chosen: dict) -> dict[tuple[str, int], dict]:
@@ -223,8 +246,9 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
     from bila_model.knn import knn_distribution, mix_log_probs
 
     path = Path(spec.out) / "diagnosis.json"
-    if path.exists():
-        return json.loads(path.read_text(encoding="utf-8"))
+    cached = _cached(path, knn=knn)
+    if cached is not None:
+        return cached
     model, vocab, config, store = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
     split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
     sums = dict.fromkeys(("tokens", "acc_model", "acc_knn", "acc_mix", "nll_model", "nll_mix", "gold_in_knn"), 0.0)
@@ -332,7 +356,7 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
                  [f"{test['mean_difference']:+.2f} [{test['ci95'][0]:+.2f}, {test['ci95'][1]:+.2f}]",
                   f"{test['p_bootstrap']:.4f}", f"{test['p_wilcoxon']:.2g}"])
         lines.append(f"| {LABELS[method]} | " + " | ".join(cells + extra) + " |")
-    knn = chosen["knn"]
+    knn, grid = chosen["knn"], chosen["grid"]
     diagnosis = summary.get("diagnosis")
     if diagnosis:
         lines += ["", "## What the datastore adds", "",
@@ -345,8 +369,9 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
               f"- Command: `{meta['command']}` (resumable: re-run it after an interruption).",
               f"- Commit: `{meta['commit']}`; dataset `{Path(spec.data).name}`; seeds {list(spec.seeds)}; "
               f"up to {spec.epochs} epochs with early stopping on validation loss.",
-              f"- Chosen on the validation split (seed {spec.seeds[0]}, CIDEr-D; `sweep.json`): lambda {knn['lam']}, "
-              f"temperature {knn['temperature']}, k {knn['k']}; beam per method: "
+              f"- Chosen on the validation split (seed {spec.seeds[0]}, CIDEr-D; `sweep.json`) from lambda "
+              f"{grid['lam']} x temperature {grid['temperature']} x beam {grid['beam']}, then k {grid['k']}: "
+              f"lambda {knn['lam']}, temperature {knn['temperature']}, k {knn['k']}; beam per method: "
               + ", ".join(f"{LABELS[m]} {b}" for m, b in chosen["beam"].items()) + ".",
               f"- Machine: {meta['machine']}; training {timing['train_hours']:.1f} h of run time "
               f"(jobs of one thread, {spec.jobs} at a time); this command's wall time "

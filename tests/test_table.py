@@ -45,7 +45,8 @@ def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_method
     assert summary["tests"]["sat"]["mean_difference"] == pytest.approx(30.0, abs=0.5)
     assert summary["tests"]["sat"]["p_bootstrap"] < 0.001 and summary["tests"]["rfcm"]["p_wilcoxon"] < 1e-6
     assert summary["tests"]["nnfcm-no-nncm"]["p_bootstrap"] > 0.01  # no real difference
-    chosen = {"knn": {"lam": 0.25, "temperature": 10.0, "k": 64}, "beam": dict.fromkeys(table.METHODS, 1)}
+    chosen = {"knn": {"lam": 0.25, "temperature": 10.0, "k": 64}, "beam": dict.fromkeys(table.METHODS, 1),
+              "grid": {"lam": [0.25], "temperature": [10.0], "beam": [1], "k": [64]}}
     path = table.write_table(spec, summary, chosen, {"train_hours": 1.0, "wall_minutes": 60.0})
     text = path.read_text(encoding="utf-8")
     assert all(f"| {table.LABELS[m]} |" in text for m in table.METHODS)
@@ -83,3 +84,12 @@ def test_make_table_end_to_end_on_a_tiny_dataset(tmp_path):
     before = path.read_text(encoding="utf-8").split("## How")[0]
     table.make_table(spec)  # everything cached: the same numbers
     assert path.read_text(encoding="utf-8").split("## How")[0] == before
+
+
+def test_a_cached_stage_made_with_other_settings_is_run_again(tmp_path):
+    path = tmp_path / "sweep.json"
+    assert table._cached(path, knn={"lam": 0.5}) is None
+    path.write_text(json.dumps({"knn": {"lam": 0.5}, "beams": [1, 3]}), encoding="utf-8")
+    assert table._cached(path, knn={"lam": 0.5}, beams=[1, 3]) == {"knn": {"lam": 0.5}, "beams": [1, 3]}
+    assert table._cached(path, knn={"lam": 0.75}) is None
+    assert table._cached(path, grid=[0.1]) is None  # made before the grid was recorded
