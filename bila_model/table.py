@@ -116,7 +116,8 @@ def train_all(spec: TableSpec) -> None:
 
 class _ValScorer:
     """Decodes the validation episodes (loaded once; the same inputs for every method) with any run
-    and options, and keeps every row scored."""
+    and options, and keeps every row scored. Rows are keyed by method and options, not by weights:
+    after retraining a first-seed run in place, delete ``sweep*.json`` so that it is scored again."""
 
     def __init__(self, spec: TableSpec, scorer) -> None:
         self.spec, self.scorer = spec, scorer
@@ -393,6 +394,8 @@ def write_figures(spec: TableSpec, n_best: int = 3, n_worst: int = 3) -> None:
     write_error_analysis(run_error_analysis(full, "test-table-nnfcm", n, spec.data), spec.out)
     figures = Path(spec.out) / "figures"
     figures.mkdir(parents=True, exist_ok=True)
+    for old in figures.glob("episode-*.png"):  # the episodes shown change with the runs
+        old.unlink()
     figures_for_runs(spec.data, spec.cam, {LABELS[m]: spec.run(m, seed) for m in METHODS}, LABELS["nnfcm"],
                      figures, {LABELS[m]: f"test-table-{m}" for m in METHODS}, n_best, n_worst)
 
