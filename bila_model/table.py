@@ -24,6 +24,7 @@ where it stopped (re-run the same command):
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import platform
@@ -116,26 +117,31 @@ def train_all(spec: TableSpec) -> None:
 
 class _ValScorer:
     """Decodes the validation episodes (loaded once; the same inputs for every method) with any run
-    and options, and keeps every row scored. Rows are keyed by method and options, not by weights:
-    after retraining a first-seed run in place, delete ``sweep*.json`` so that it is scored again."""
+    and options, and keeps every row scored, keyed by method, options and the run's weights (a
+    retrained run is scored again)."""
 
     def __init__(self, spec: TableSpec, scorer) -> None:
         self.spec, self.scorer = spec, scorer
         self.path = Path(spec.out) / "sweep-rows.json"  # every decoding scored so far: a sweep resumes
         self.rows = json.loads(self.path.read_text(encoding="utf-8")) if self.path.exists() else []
         self.loaded: dict[str, tuple] = {}  # method -> its first-seed run (model, vocab, config, datastore)
+        self.weights: dict[str, str] = {}  # method -> `weights_id` of its first-seed run
         _, vocab, config, _ = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
         self.split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
 
     def __call__(self, method: str, options: DecodeOptions) -> float:
+        if method not in self.weights:
+            self.weights[method] = weights_id(self.spec.run(method, self.spec.seeds[0]))
         for row in self.rows:
-            if row["method"] == method and all(row[k] == v for k, v in asdict(options).items()):
+            if (row["method"] == method and row.get("weights") == self.weights[method]
+                    and all(row[k] == v for k, v in asdict(options).items())):
                 return row["CIDEr-D"]
         if method not in self.loaded:
             self.loaded[method] = pipeline.load_captioner(self.spec.run(method, self.spec.seeds[0]))
         model, vocab, config, store = self.loaded[method]
         metrics, _, _ = pipeline.score_split(model, vocab, store, self.split, options, config["lang"], self.scorer)
-        self.rows.append({"method": method, **asdict(options), **{k: metrics[k] for k in METRICS}})
+        self.rows.append({"method": method, "weights": self.weights[method], **asdict(options),
+                          **{k: metrics[k] for k in METRICS}})
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.path.write_text(json.dumps(self.rows, indent=1) + "\n", encoding="utf-8")
         tqdm.write(f"val {method} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
@@ -155,7 +161,7 @@ def sweep_knn(spec: TableSpec) -> dict:
     path = Path(spec.out) / "sweep-knn.json"
     grid = {"lam": list(SWEEP_LAMBDA), "temperature": list(SWEEP_TEMPERATURE), "beam": list(SWEEP_BEAM),
             "k": list(SWEEP_K)}
-    cached = _cached(path, grid=grid)
+    cached = _cached(path, grid=grid, weights=weights_id(spec.run("nnfcm", spec.seeds[0])))
     if cached is not None:
         return cached
     with CaptionScorer() as scorer:
@@ -166,8 +172,8 @@ def sweep_knn(spec: TableSpec) -> dict:
         by_k = {k: score("nnfcm", dataclasses.replace(best, k=k)) for k in SWEEP_K}
         best = dataclasses.replace(best, k=max(by_k, key=lambda k: (by_k[k], k == best.k)))
     chosen = {"knn": {"lam": best.lam, "temperature": best.temperature, "k": best.k}, "beam": best.beam,
-              "grid": grid, "rows": score.rows, "selected_on": f"first {SWEEP_EPISODES} val episodes, "
-                                                 f"{spec.run('nnfcm', spec.seeds[0]).name}, CIDEr-D"}
+              "grid": grid, "weights": score.weights["nnfcm"], "rows": score.rows,
+              "selected_on": f"first {SWEEP_EPISODES} val episodes, {spec.run('nnfcm', spec.seeds[0]).name}, CIDEr-D"}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
     return chosen
@@ -180,7 +186,8 @@ def sweep(spec: TableSpec) -> dict:
 
     path = Path(spec.out) / "sweep.json"
     knn = sweep_knn(spec)
-    cached = _cached(path, knn=knn["knn"], grid=knn["grid"], beams=list(SWEEP_BEAM))
+    weights = {m: weights_id(spec.run(m, spec.seeds[0])) for m in METHODS}
+    cached = _cached(path, knn=knn["knn"], grid=knn["grid"], beams=list(SWEEP_BEAM), weights=weights)
     if cached is not None:
         return cached
     beams = {}
@@ -190,10 +197,16 @@ def sweep(spec: TableSpec) -> dict:
             decode = {**asdict(DecodeOptions()), **_decode_for(method, knn["knn"])}
             by_beam = {b: score(method, DecodeOptions(**{**decode, "beam": b})) for b in SWEEP_BEAM}
             beams[method] = max(by_beam, key=lambda b: (by_beam[b], -b))
-    chosen = {"knn": knn["knn"], "grid": knn["grid"], "beams": list(SWEEP_BEAM), "beam": beams, "rows": score.rows,
+    chosen = {"knn": knn["knn"], "grid": knn["grid"], "beams": list(SWEEP_BEAM), "beam": beams, "weights": weights,
+              "rows": score.rows,
               "selected_on": f"first {SWEEP_EPISODES} val episodes, seed {spec.seeds[0]}, CIDEr-D"}
     path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
     return chosen
+
+
+def weights_id(run: Path) -> str:
+    """A short hash of a run's ``best.pt``: what was scored with a run stays valid while it is unchanged."""
+    return hashlib.sha256((run / "best.pt").read_bytes()).hexdigest()[:16]
 
 
 def _cached(path: Path, **made_with) -> dict | None:
@@ -247,7 +260,8 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
     from bila_model.knn import knn_distribution, mix_log_probs
 
     path = Path(spec.out) / "diagnosis.json"
-    cached = _cached(path, knn=knn)
+    weights = weights_id(spec.run("nnfcm", spec.seeds[0]))
+    cached = _cached(path, knn=knn, weights=weights)
     if cached is not None:
         return cached
     model, vocab, config, store = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
@@ -272,7 +286,7 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
             sums["nll_mix"] -= float(mix.gather(1, pick).sum())
             sums["gold_in_knn"] += float((values == pick).any(1).sum())
     n = sums.pop("tokens")
-    result = {"tokens": int(n), **{k: v / n for k, v in sums.items()}, "knn": knn}
+    result = {"tokens": int(n), **{k: v / n for k, v in sums.items()}, "knn": knn, "weights": weights}
     path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     return result
 

@@ -93,3 +93,11 @@ def test_a_cached_stage_made_with_other_settings_is_run_again(tmp_path):
     assert table._cached(path, knn={"lam": 0.5}, beams=[1, 3]) == {"knn": {"lam": 0.5}, "beams": [1, 3]}
     assert table._cached(path, knn={"lam": 0.75}) is None
     assert table._cached(path, grid=[0.1]) is None  # made before the grid was recorded
+
+
+def test_a_run_is_known_by_its_weights(tmp_path):
+    (tmp_path / "best.pt").write_bytes(b"first weights")
+    first = table.weights_id(tmp_path)
+    assert table.weights_id(tmp_path) == first
+    (tmp_path / "best.pt").write_bytes(b"retrained weights")
+    assert table.weights_id(tmp_path) != first
