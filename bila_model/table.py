@@ -124,9 +124,10 @@ class _ValScorer:
         self.spec, self.scorer = spec, scorer
         self.path = Path(spec.out) / "sweep-rows.json"  # every decoding scored so far: a sweep resumes
         self.rows = json.loads(self.path.read_text(encoding="utf-8")) if self.path.exists() else []
-        self.loaded: dict[str, tuple] = {}  # method -> its first-seed run (model, vocab, config, datastore)
         self.weights: dict[str, str] = {}  # method -> `weights_id` of its first-seed run
-        _, vocab, config, _ = pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))
+        # method -> its first-seed run (model, vocab, config, datastore); NNFCM's vocabulary and config load the split
+        self.loaded: dict[str, tuple] = {"nnfcm": pipeline.load_captioner(spec.run("nnfcm", spec.seeds[0]))}
+        _, vocab, config, _ = self.loaded["nnfcm"]
         self.split = pipeline.load_split(config, vocab, "val", limit=SWEEP_EPISODES, progress=False)
 
     def __call__(self, method: str, options: DecodeOptions) -> float:
@@ -194,8 +195,7 @@ def sweep(spec: TableSpec) -> dict:
     with CaptionScorer() as scorer:
         score = _ValScorer(spec, scorer)
         for method in METHODS:
-            decode = {**asdict(DecodeOptions()), **_decode_for(method, knn["knn"])}
-            by_beam = {b: score(method, DecodeOptions(**{**decode, "beam": b})) for b in SWEEP_BEAM}
+            by_beam = {b: score(method, DecodeOptions(**_decode_for(method, knn["knn"]), beam=b)) for b in SWEEP_BEAM}
             beams[method] = max(by_beam, key=lambda b: (by_beam[b], -b))
     chosen = {"knn": knn["knn"], "grid": knn["grid"], "beams": list(SWEEP_BEAM), "beam": beams, "weights": weights,
               "rows": score.rows,
