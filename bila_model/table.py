@@ -28,9 +28,13 @@ import hashlib
 import json
 import os
 import platform
+import signal
 import subprocess
+import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -96,8 +100,32 @@ def _test_job(spec: TableSpec, method: str, seed: int, decode: dict, beam: int) 
     return method, seed, metrics
 
 
-def _pool(spec: TableSpec) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(spec.jobs, mp_context=get_context("spawn"), initializer=_one_thread)
+def _interrupt(signum: int, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextmanager
+def _pool(spec: TableSpec) -> Iterator[ProcessPoolExecutor]:
+    """``jobs`` one-thread worker processes that stop with the table. Ctrl-C reaches the whole process
+    group, but SIGTERM (``kill``, a cluster scheduler's time limit) reaches only this process: it is
+    turned into the same interrupt, and the running jobs are terminated rather than left to train on
+    as orphans. Their runs resume from the last finished epoch."""
+    pool = ProcessPoolExecutor(spec.jobs, mp_context=get_context("spawn"), initializer=_one_thread)
+    in_main = threading.current_thread() is threading.main_thread()  # signal handlers live only there
+    previous = signal.signal(signal.SIGTERM, _interrupt) if in_main else None
+    try:
+        yield pool
+    except BaseException:
+        # ProcessPoolExecutor (Python < 3.14) cannot terminate running jobs: stop its processes.
+        for process in list(pool._processes.values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    else:
+        pool.shutdown()
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 def train_all(spec: TableSpec) -> None:

@@ -2,6 +2,10 @@
 
 import dataclasses
 import json
+import multiprocessing
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -60,6 +64,20 @@ def test_bad_table_specs_are_refused():
         table.TableSpec("d", "c", "r", "o", seeds=(0, 0))
     with pytest.raises(ValueError, match="positive"):
         table.TableSpec("d", "c", "r", "o", jobs=0)
+
+
+def test_a_terminated_table_stops_its_workers():
+    """SIGTERM reaches only the table's own process; its training workers must not live on."""
+    spec = table.TableSpec("d", "c", "r", "o", jobs=2)
+    with pytest.raises(KeyboardInterrupt), table._pool(spec) as pool:
+        for _ in range(spec.jobs):
+            pool.submit(time.sleep, 30)
+        while len(multiprocessing.active_children()) < spec.jobs:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(30)  # the handler interrupts this sleep
+    assert not multiprocessing.active_children()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
 @pytest.mark.slow
