@@ -31,7 +31,6 @@ import platform
 import signal
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -416,9 +415,8 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
               f"{grid['lam']} x temperature {grid['temperature']} x beam {grid['beam']}, then k {grid['k']}: "
               f"lambda {knn['lam']}, temperature {knn['temperature']}, k {knn['k']}; beam per method: "
               + ", ".join(f"{LABELS[m]} {b}" for m, b in chosen["beam"].items()) + ".",
-              f"- Machine: {meta['machine']}; training {timing['train_hours']:.1f} h of run time "
-              f"(jobs of one thread, {spec.jobs} at a time); this command's wall time "
-              f"{timing['wall_minutes']:.0f} min.",
+              f"- Machine: {meta['machine']}; run time of the jobs (one thread each, {spec.jobs} at a time): "
+              f"training {timing['train_hours']:.1f} h, test decoding {timing['test_hours']:.1f} h.",
               ""]
     (out / "table1.md").write_text("\n".join(lines), encoding="utf-8")
     return out / "table1.md"
@@ -443,8 +441,8 @@ def write_figures(spec: TableSpec, n_best: int = 3, n_worst: int = 3) -> None:
 
 
 def make_table(spec: TableSpec) -> Path:
-    """All stages; each skips what is already done."""
-    start = time.perf_counter()
+    """All stages; each skips what is already done. The run times it reports are summed from the runs'
+    records, so a re-run over cached runs writes the same table."""
     train_all(spec)
     chosen = sweep(spec)
     results = test_all(spec, chosen)
@@ -453,5 +451,6 @@ def make_table(spec: TableSpec) -> Path:
     write_figures(spec)
     train_seconds = sum(pipeline.finished_run(spec.run(m, s), m)["train_seconds"]
                         for s in spec.seeds for m in METHODS if m not in TRAINED_AS)
-    timing = {"train_hours": train_seconds / 3600, "wall_minutes": (time.perf_counter() - start) / 60}
+    timing = {"train_hours": train_seconds / 3600,
+              "test_hours": sum(r["decode_seconds"] for r in results.values()) / 3600}
     return write_table(spec, summary, chosen, timing)

@@ -51,10 +51,11 @@ def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_method
     assert summary["tests"]["nnfcm-no-nncm"]["p_bootstrap"] > 0.01  # no real difference
     chosen = {"knn": {"lam": 0.25, "temperature": 10.0, "k": 64}, "beam": dict.fromkeys(table.METHODS, 1),
               "grid": {"lam": [0.25], "temperature": [10.0], "beam": [1], "k": [64]}}
-    path = table.write_table(spec, summary, chosen, {"train_hours": 1.0, "wall_minutes": 60.0})
+    path = table.write_table(spec, summary, chosen, {"train_hours": 1.0, "test_hours": 0.5})
     text = path.read_text(encoding="utf-8")
     assert all(f"| {table.LABELS[m]} |" in text for m in table.METHODS)
     assert "3 seeds" in text and "lambda 0.25" in text and 'make table SEEDS="0 1 2"' in text
+    assert "training 1.0 h, test decoding 0.5 h" in text
     saved = json.loads((tmp_path / "results" / "table1.json").read_text(encoding="utf-8"))
     assert saved["methods"] == summary["methods"] and saved["meta"]["seeds"] == [0, 1, 2]
 
@@ -99,9 +100,9 @@ def test_make_table_end_to_end_on_a_tiny_dataset(tmp_path):
     results = tmp_path / "results"
     assert (results / "sweep.json").exists() and (results / "error_analysis.md").exists()
     assert list((results / "figures").glob("episode-*.png"))
-    before = path.read_text(encoding="utf-8").split("## How")[0]
-    table.make_table(spec)  # everything cached: the same numbers
-    assert path.read_text(encoding="utf-8").split("## How")[0] == before
+    before = path.read_text(encoding="utf-8")
+    table.make_table(spec)  # everything cached: the same table, run times included
+    assert path.read_text(encoding="utf-8") == before
 
 
 def test_a_cached_stage_made_with_other_settings_is_run_again(tmp_path):
