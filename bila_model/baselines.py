@@ -88,14 +88,14 @@ class SAT(nn.Module):
             alphas.append(alpha)
         return torch.stack(logits, 1), torch.stack(states, 1), torch.stack(alphas, 1)
 
-    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits, states, _ = self.run(enc, tokens)
-        return logits, states, states
+        return logits, states
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The LSTM re-runs over the prefix: SAT is small enough that caching its state is not worth a
         second code path."""
-        logits, states, _ = self.decode(enc, tokens)
+        logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -201,22 +201,22 @@ class RFCM(nn.Module):
         keep = (~pad).unsqueeze(-1).float()
         return Encoded(x, pad, x[:, :0], (x * keep).sum(1) / keep.sum(1))
 
-    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         t = tokens.shape[1]
         h = self.embed(tokens) + self.text_pos[:, :t]
         causal = torch.triu(torch.ones(t, t, dtype=torch.bool, device=tokens.device), 1)
         for layer in self.decoder:
             h = layer(h, enc.memory, tgt_mask=causal, tgt_key_padding_mask=tokens == PAD,
                       memory_key_padding_mask=enc.memory_pad)
-        return self.head(h), h, h
+        return self.head(h), h
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        logits, states, _ = self.decode(enc, tokens)
+        logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         enc = encode_batch(self, batch)
         tokens = batch["tokens"]
-        logits, _, _ = self.decode(enc, tokens[:, :-1])
+        logits, _ = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
         return {"loss": ce, "ce": ce}

@@ -19,9 +19,10 @@ same resolution, the target's feature map, and the obstacles' pixel boxes.
    cross-attention to the CAIE output and a feed-forward layer. The input of the
    last feed-forward layer, z_t, is what the NNCM datastore keys on. A linear
    head gives the next-token logits.
-4. A symmetric InfoNCE between the pooled image and pooled text
-   representations, with a learnable temperature (the authors' code had it
-   fixed at a random number and used one direction only).
+4. A symmetric InfoNCE between the pooled CAIE output and the pooled text
+   features h_txt (the token embeddings, before they meet the image), with a
+   learnable temperature (the authors' code had it fixed at a random number and
+   used one direction only).
 
 Loss: 0.9 cross-entropy + 5 InfoNCE, as in the paper.
 """
@@ -177,8 +178,8 @@ class CaptionModel(Protocol):
                target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
                box_mask: torch.Tensor) -> Encoded: ...
 
-    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Logits (B, T, V), the states the datastore keys on (B, T, d), and a text representation."""
+    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (B, T, V) and the states the datastore keys on (B, T, d)."""
         ...
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -228,11 +229,15 @@ class NNFCM(nn.Module):
         return Encoded(memory, memory_pad, prefix, pooled)
 
     # ---- decoder --------------------------------------------------------------
-    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Logits (B, T, V), z_t (B, T, d) and h_mul's text part (B, T, d) for ``tokens`` (B, T)."""
+    def text_features(self, tokens: torch.Tensor) -> torch.Tensor:
+        """h_txt (B, T, d): the tokens' embeddings and positions, what the masked layer reads."""
+        return self.embed(tokens) + self.text_pos[:, :tokens.shape[1]]
+
+    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (B, T, V) and z_t (B, T, d) for ``tokens`` (B, T)."""
         b, t = tokens.shape
         p = enc.prefix.shape[1]
-        x = torch.cat([enc.prefix, self.embed(tokens) + self.text_pos[:, :t]], dim=1)
+        x = torch.cat([enc.prefix, self.text_features(tokens)], dim=1)
         mask = torch.zeros(p + t, p + t, dtype=torch.bool, device=tokens.device)
         mask[:p, p:] = True  # the prefix does not see the text
         mask[p:, p:] = torch.triu(torch.ones(t, t, dtype=torch.bool, device=tokens.device), 1)
@@ -241,14 +246,13 @@ class NNFCM(nn.Module):
         h, z = h_mul, h_mul
         for block in self.camd:
             h, z = block(h, enc.memory, enc.memory_pad)
-        return self.head(h), z, h_mul
+        return self.head(h), z
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (B, V) and z_t (B, d) of the last position of ``tokens`` (B, t): what `decode`
         gives there, computing only that position (the masked layer's earlier outputs do not
         depend on later tokens, and CAMD has no self-attention), so a step costs O(t), not O(t^2)."""
-        t = tokens.shape[1]
-        x = torch.cat([enc.prefix, self.embed(tokens) + self.text_pos[:, :t]], dim=1)
+        x = torch.cat([enc.prefix, self.text_features(tokens)], dim=1)
         pad = torch.cat([torch.zeros(tokens.shape[0], enc.prefix.shape[1], dtype=torch.bool, device=tokens.device),
                          tokens == PAD], dim=1)
         layer, last = self.multimodal, x[:, -1:]
@@ -263,13 +267,19 @@ class NNFCM(nn.Module):
         """Teacher-forced loss terms for a batch with ``tokens`` (B, T) starting with <bos>."""
         enc = encode_batch(self, batch)
         tokens = batch["tokens"]
-        logits, _, h_mul = self.decode(enc, tokens[:, :-1])
+        logits, _ = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:])
-        keep = (tokens[:, :-1] != PAD).unsqueeze(-1).float()
-        text = (h_mul * keep).sum(1) / keep.sum(1)
-        nce = info_nce(self.image_vec(enc.image_vector), self.text_vec(text), self.logit_scale)
+        nce = info_nce(*self.contrast(enc, tokens[:, :-1]), self.logit_scale)
         loss = self.config.lambda_ce * ce + self.config.lambda_nce * nce
         return {"loss": loss, "ce": ce, "nce": nce}
+
+    def contrast(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The image and text vectors (B, d) of the paper's L_NCE(h_img, h_txt). The text side is
+        pooled from h_txt, not from h_mul: h_mul's text part sees the image prefix, and an InfoNCE on
+        it is solved by copying the prefix (it fell to 0.003 and taught the encoder nothing)."""
+        keep = (tokens != PAD).unsqueeze(-1).float()
+        text = (self.text_features(tokens) * keep).sum(1) / keep.sum(1)
+        return self.image_vec(enc.image_vector), self.text_vec(text)
 
 
 INPUTS = ("features", "attention", "placement", "target_map", "boxes", "box_code", "box_mask")

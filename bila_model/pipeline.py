@@ -315,7 +315,7 @@ def build_datastore(model: CaptionModel, data: CaptionData, batch_size: int = 32
             rows = np.array([i for i in r if ref < len(data.tokens[i])])
             batch = captioner_batch(data, rows, [ref] * len(rows))
             enc = encode_batch(model, batch)
-            _, z, _ = model.decode(enc, batch["tokens"][:, :-1])
+            _, z = model.decode(enc, batch["tokens"][:, :-1])
             gold = batch["tokens"][:, 1:]
             keep = gold != PAD
             builder.add(z[keep], gold[keep])

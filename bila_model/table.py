@@ -297,7 +297,7 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
     with torch.no_grad():
         for rows in pipeline.batches(len(split.data.index), 32, None):
             batch = pipeline.captioner_batch(split.data, rows)
-            logits, z, _ = model.decode(pipeline.encode_batch(model, batch), batch["tokens"][:, :-1])
+            logits, z = model.decode(pipeline.encode_batch(model, batch), batch["tokens"][:, :-1])
             gold = batch["tokens"][:, 1:]
             keep = gold != PAD
             log_p, gold = F.log_softmax(logits[keep], dim=-1), gold[keep]

@@ -124,7 +124,7 @@ def test_a_decoding_step_equals_the_last_position_of_the_full_decoder(method):
     with torch.no_grad():
         enc = pipeline.encode_batch(model, _features(2, g))
         for t in (1, 4, 8):
-            logits, z, _ = model.decode(enc, tokens[:, :t])
+            logits, z = model.decode(enc, tokens[:, :t])
             step_logits, step_z = model.decode_step(enc, tokens[:, :t])
             assert torch.allclose(logits[:, -1], step_logits, atol=1e-5) and torch.allclose(z[:, -1], step_z, atol=1e-5)
 
@@ -140,6 +140,23 @@ def test_a_baseline_trains_and_evaluates_end_to_end(tiny_runs, tmp_path, method)
     assert type(model).__name__ == method.upper() and store is None and config["decode"]["lam"] == 0.0
     metrics = pipeline.evaluate(run, "val", progress=False)
     assert metrics["knn"] is False and 0.0 <= metrics["CIDEr-D"]
+
+
+def test_nnfcm_contrasts_the_image_with_text_that_has_not_seen_it():
+    """The paper's L_NCE(h_img, h_txt): the text vector depends on the caption only. Pooled from h_mul,
+    which sees the image prefix, the loss could be solved by copying the prefix (it fell to 0.003)."""
+    g = torch.Generator().manual_seed(3)
+    batch = _features(2, g)
+    other = dict(batch, features=torch.rand_like(batch["features"]))
+    tokens = torch.tensor([[BOS, 5, 6, 7, PAD], [BOS, 8, 9, 10, 11]])
+    torch.manual_seed(0)
+    model = pipeline.build_captioner("nnfcm", TINY).eval()
+    with torch.no_grad():
+        (image_a, text_a), (image_b, text_b) = (model.contrast(pipeline.encode_batch(model, b), tokens)
+                                                for b in (batch, other))
+        padded = model.contrast(pipeline.encode_batch(model, batch), tokens[:1, :4])[1]
+    assert torch.equal(text_a, text_b) and not torch.allclose(image_a, image_b)
+    assert torch.allclose(padded, text_a[:1], atol=1e-6)  # padding is not part of the caption
 
 
 def test_the_baselines_see_no_cam_map():
