@@ -11,7 +11,8 @@ same resolution, the target's feature map, and the obstacles' pixel boxes.
    features of each obstacle box (bilinear RoI pooling on the feature map, 2x2)
    with the paper's 7-d box code.
 2. CAIE (cross attentional image encoder), N_I layers: image tokens attend to
-   the target tokens, then to themselves, then a feed-forward layer, each with a
+   the target tokens, then a feed-forward layer, self-attention and a second
+   feed-forward layer (the paper's FFN(MHA(FFN(CrossAttn)))), each with a
    residual and LayerNorm; obstacle tokens likewise.
 3. CAMD (cross attentional multimodal decoder): a masked transformer over
    [image; text] (the image prefix sees itself, each text position sees the
@@ -80,20 +81,23 @@ def roi_pool(features: torch.Tensor, boxes: torch.Tensor, image_size: int, grid:
 
 
 class CrossBlock(nn.Module):
-    """CAIE layer: cross-attention to a context, self-attention, feed-forward (post-LN residuals)."""
+    """CAIE layer: cross-attention to a context, feed-forward, self-attention, feed-forward (post-LN
+    residuals), the paper's h = FFN(MHA(FFN(CrossAttn(h, context))))."""
 
     def __init__(self, d: int, heads: int, ff: int, dropout: float) -> None:
         super().__init__()
         self.cross = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
         self.self_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
-        self.ff = nn.Sequential(nn.Linear(d, ff), nn.GELU(), nn.Dropout(dropout), nn.Linear(ff, d))
-        self.norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(3))
+        self.ffs = nn.ModuleList(nn.Sequential(nn.Linear(d, ff), nn.GELU(), nn.Dropout(dropout), nn.Linear(ff, d))
+                                 for _ in range(2))
+        self.norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(4))
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor, context: torch.Tensor, pad: torch.Tensor | None = None) -> torch.Tensor:
         x = self.norms[0](x + self.drop(self.cross(x, context, context, need_weights=False)[0]))
-        x = self.norms[1](x + self.drop(self.self_attn(x, x, x, key_padding_mask=pad, need_weights=False)[0]))
-        return self.norms[2](x + self.drop(self.ff(x)))
+        x = self.norms[1](x + self.drop(self.ffs[0](x)))
+        x = self.norms[2](x + self.drop(self.self_attn(x, x, x, key_padding_mask=pad, need_weights=False)[0]))
+        return self.norms[3](x + self.drop(self.ffs[1](x)))
 
 
 class DecoderBlock(nn.Module):
