@@ -15,13 +15,14 @@ same resolution, the target's feature map, and the obstacles' pixel boxes.
    feed-forward layer (the paper's FFN(MHA(FFN(CrossAttn)))), each with a
    residual and LayerNorm; obstacle tokens likewise.
 3. CAMD (cross attentional multimodal decoder): a masked transformer over
-   [image; text] (the image prefix sees itself, each text position sees the
-   prefix and the text before it) gives h_mul; then N_d layers of
+   [h_img; text], the CAIE's image tokens then the caption (the image prefix
+   sees itself, each text position sees the prefix and the text before it),
+   gives h_mul; then N_d layers of
    cross-attention to the CAIE output and a feed-forward layer. The input of the
    last feed-forward layer, z_t, is what the NNCM datastore keys on. A linear
    head gives the next-token logits.
-4. A symmetric InfoNCE between the pooled CAIE output and the pooled text
-   features h_txt (the token embeddings, before they meet the image), with a
+4. A symmetric InfoNCE between the pooled CAIE image tokens h_img and the pooled
+   text features h_txt (the token embeddings, before they meet the image), with a
    learnable temperature (the authors' code had it fixed at a random number and
    used one direction only).
 
@@ -227,10 +228,8 @@ class NNFCM(nn.Module):
             obstacles = obstacle_block(obstacles, target, pad)
         memory = torch.cat([image, obstacles], dim=1)
         memory_pad = torch.cat([torch.zeros(image.shape[:2], dtype=torch.bool, device=image.device), pad], dim=1)
-        keep = (~memory_pad).unsqueeze(-1).float()
-        pooled = (memory * keep).sum(1) / keep.sum(1)
-        prefix = torch.stack([image.mean(1), target.mean(1)], dim=1)
-        return Encoded(memory, memory_pad, prefix, pooled)
+        # h_img, the CAIE's image tokens, is both h_mul's prefix and the image side of the InfoNCE.
+        return Encoded(memory, memory_pad, image, image.mean(1))
 
     # ---- decoder --------------------------------------------------------------
     def text_features(self, tokens: torch.Tensor) -> torch.Tensor:
