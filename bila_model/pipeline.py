@@ -40,7 +40,7 @@ from bila_model.data import (
 from bila_model.decode import DecodeOptions, generate
 from bila_model.knn import Datastore, DatastoreBuilder
 from bila_model.nnfcm import NNFCM, CaptionerConfig, CaptionModel, encode_batch
-from bila_model.training import TrainOptions, batches, fit
+from bila_model.training import TrainOptions, batches, fit, load_weights
 from bila_sim.dataset import DatasetDir
 
 if TYPE_CHECKING:
@@ -68,6 +68,11 @@ def read_run(run: str | Path, kind: str) -> dict:
     if not (Path(run) / "best.pt").exists():
         raise RunError(f"{run} has no best.pt: its training did not finish one epoch; resume it")
     return config
+
+
+def _load_best(model: torch.nn.Module, run: Path) -> None:
+    """The run's best epoch into ``model`` (a run made by another code version fails in one line)."""
+    load_weights(model, torch.load(run / "best.pt", weights_only=True), run / "best.pt")
 
 
 def _write_config(run: Path, config: dict) -> None:
@@ -111,7 +116,7 @@ def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limi
         return cam_metrics(model, arrays, rows["val"], options.batch_size)
 
     fit(model, run, options, len(rows["train"]), make_batch, loss_of, validate, progress)
-    model.load_state_dict(torch.load(run / "best.pt", weights_only=True))
+    _load_best(model, run)
     model.eval()
     with torch.no_grad():
         metrics = cam_metrics(model, arrays, rows["test"], options.batch_size)
@@ -177,7 +182,7 @@ def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.
 def load_cam(run: str | Path) -> tuple[CollisionAttentionModel, dict]:
     config = read_run(run, "cam")
     model = CollisionAttentionModel(CamConfig(**config["cam"]))
-    model.load_state_dict(torch.load(Path(run) / "best.pt", weights_only=True))
+    _load_best(model, Path(run))
     return model.eval(), config
 
 
@@ -289,7 +294,7 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
         return {k: v / len(data["val"].index) for k, v in total.items()}
 
     fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress)
-    model.load_state_dict(torch.load(run / "best.pt", weights_only=True))
+    _load_best(model, run)
     model.eval()
     if method in KNN_METHODS:
         build_datastore(model, data["train"]).save(run / "datastore.pt")
@@ -326,7 +331,7 @@ def load_captioner(run: str | Path) -> tuple[CaptionModel, Vocabulary, dict, Dat
     config = read_run(run, "captioner")
     vocab = Vocabulary.from_json((Path(run) / "vocab.json").read_text(encoding="utf-8"))
     model = build_captioner(config["method"], CaptionerConfig(**config["model"]))
-    model.load_state_dict(torch.load(Path(run) / "best.pt", weights_only=True))
+    _load_best(model, Path(run))
     store_path = Path(run) / "datastore.pt"
     store = Datastore.load(store_path) if store_path.exists() else None
     return model.eval(), vocab, config, store

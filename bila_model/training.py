@@ -61,6 +61,17 @@ def batches(n: int, batch_size: int, rng: np.random.Generator | None) -> Iterato
         yield order[start:start + batch_size]
 
 
+def load_weights(model: torch.nn.Module, state: dict, source: Path) -> None:
+    """``model.load_state_dict(state)``, failing in one actionable line when ``source`` holds the
+    weights of another version of the model (a run trained before its architecture changed)."""
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as error:
+        reason = str(error).splitlines()[0].rstrip(":. ")
+        raise ValueError(f"{source} holds {type(model).__name__} weights of another code version ({reason}); "
+                         f"move {source.parent} away and train it again") from None
+
+
 def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
         make_batch: Callable[[np.ndarray, np.random.Generator], Batch],
         loss_of: Callable[[Batch], dict[str, torch.Tensor]], validate: Callable[[], dict[str, float]],
@@ -80,7 +91,7 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
     last = run / "last.pt"
     if last.exists():
         state = torch.load(last, weights_only=True)
-        model.load_state_dict(state["model"])
+        load_weights(model, state["model"], last)
         optimizer.load_state_dict(state["optimizer"])
         history = History(**state["history"])
         rng.bit_generator.state = state["rng"]

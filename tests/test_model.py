@@ -14,7 +14,7 @@ from bila_model import pipeline
 from bila_model.data import BOS, EOS, PAD, Vocabulary, english_tokens, load_arrays
 from bila_model.decode import DecodeOptions, generate
 from bila_model.nnfcm import CaptionerConfig, roi_pool
-from bila_model.training import TrainOptions, generalization_loss
+from bila_model.training import TrainOptions, generalization_loss, load_weights
 from bila_sim.config import GeneratorConfig
 from bila_sim.dataset import DatasetDir
 from bila_sim.generate import generate as generate_dataset
@@ -157,6 +157,18 @@ def test_nnfcm_contrasts_the_image_with_text_that_has_not_seen_it():
         padded = model.contrast(pipeline.encode_batch(model, batch), tokens[:1, :4])[1]
     assert torch.equal(text_a, text_b) and not torch.allclose(image_a, image_b)
     assert torch.allclose(padded, text_a[:1], atol=1e-6)  # padding is not part of the caption
+
+
+def test_weights_of_another_model_version_fail_with_what_to_do(tmp_path):
+    """A run trained before the architecture changed (e.g. a CAIE layer gained a feed-forward) is refused
+    in one line that names the run, not with torch's list of missing keys."""
+    torch.manual_seed(0)
+    model = pipeline.build_captioner("nnfcm", TINY)
+    state = {k.replace("ffs.0", "ff"): v for k, v in model.state_dict().items() if "ffs.1" not in k}
+    path = tmp_path / "run" / "best.pt"
+    with pytest.raises(ValueError, match=r"best.pt holds NNFCM weights of another code version .*train it again"):
+        load_weights(model, state, path)
+    load_weights(model, model.state_dict(), path)  # its own weights load
 
 
 def test_the_baselines_see_no_cam_map():
