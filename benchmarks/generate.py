@@ -3,7 +3,7 @@
 Run: ``MUJOCO_GL=egl LP_NUM_THREADS=1 .venv/bin/python benchmarks/generate.py [--episodes 96]``
 
 In one run it measures episodes per second of the full pipeline
-(`bila_sim.generate.generate`: scene sampling, settling, rendering, policy,
+(`bila_sim.data.generate.generate`: scene sampling, settling, rendering, policy,
 action, events, captions, encoding, compression, HDF5) with 1 and 2 workers,
 and the floor for the same episodes: only the physics steps those episodes
 took (settling plus action, ``mj_step`` alone) and only the renders they made
@@ -29,9 +29,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bila_sim.config import GeneratorConfig  # noqa: E402
-from bila_sim.dataset import DatasetDir  # noqa: E402
-from bila_sim.generate import episode_rng, generate  # noqa: E402
-from bila_sim.scene import HEAD_CAMERA, TARGET_CAMERA, sample_scene  # noqa: E402
+from bila_sim.data.generate import episode_rng, generate  # noqa: E402
+from bila_sim.data.shards import DatasetDir  # noqa: E402
+from bila_sim.world.scene import HEAD_CAMERA, TARGET_CAMERA, sample_scene  # noqa: E402
 
 
 def _floor_work(job: tuple[int, list[tuple[int, int]], GeneratorConfig]) -> float:
@@ -81,7 +81,7 @@ def main() -> None:
                 if not steps:
                     data = DatasetDir(out)
                     for shard in data.manifest["shards"]:
-                        from bila_sim.dataset import ShardReader
+                        from bila_sim.data.shards import ShardReader
 
                         with ShardReader(out / shard["file"]) as r:
                             steps += list(zip(r.column("index").tolist(), r.column("steps").tolist(),

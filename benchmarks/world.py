@@ -27,8 +27,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from dm_control import mjcf  # noqa: E402
 
-from bila_sim.render import Renderer  # noqa: E402
-from bila_sim.scene import SceneOptions, sample_scene  # noqa: E402
+from bila_sim.world.render import Renderer  # noqa: E402
+from bila_sim.world.scene import SceneOptions, sample_scene  # noqa: E402
 
 
 def median_time(fn, repeats: int) -> float:

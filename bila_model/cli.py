@@ -11,32 +11,32 @@ import json
 import sys
 import time
 
-from bila_sim.errors import BilaError
+from bila_sim import BilaError, ConfigError
 
 
 def _train(args: argparse.Namespace) -> None:
-    from bila_model import pipeline
-    from bila_model.training import TrainOptions
+    from bila_model.runs import RunError
+    from bila_model.train import TrainOptions, train_cam, train_captioner
 
     options = TrainOptions(epochs=args.epochs, seed=args.seed)
     start = time.perf_counter()
     if args.model == "cam":
-        result = pipeline.train_cam(args.data, args.out, options, args.limit)
+        result = train_cam(args.data, args.out, options, args.limit)
     else:
         if not args.cam:
-            raise pipeline.RunError("train captioner needs --cam RUN, a trained CAM run folder")
-        result = pipeline.train_captioner(args.data, args.cam, args.out, options, args.method, args.lang,
+            raise RunError("train captioner needs --cam RUN, a trained CAM run folder")
+        result = train_captioner(args.data, args.cam, args.out, options, args.method, args.lang,
                                           args.limit)
     print(json.dumps(result, indent=1))
     print(f"trained {args.model} into {args.out} in {time.perf_counter() - start:.0f} s")
 
 
 def _evaluate(args: argparse.Namespace) -> None:
-    from bila_model import pipeline
+    from bila_model.evaluate import evaluate
 
     decode = {k: v for k in ("lam", "temperature", "k") if (v := getattr(args, k)) is not None}
     tag = "-".join([f"beam{args.beam}", *(f"{k}{v:g}" for k, v in decode.items())])
-    metrics = pipeline.evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag)
+    metrics = evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag)
     print(f"{args.run} on {metrics['split']} ({metrics['episodes']} episodes, beam {metrics['beam']}, "
           f"kNN {'on' if metrics['knn'] else 'off'}):")
     print("| metric | value |\n|---|---|")
@@ -52,7 +52,7 @@ def _caption(args: argparse.Namespace) -> None:
 
     data_dir, sep, index = args.episode.rpartition(":")
     if not sep or not index.isdigit():
-        raise ValueError(f"--episode {args.episode!r}: write it as DIR:K, e.g. data/default:12")
+        raise ConfigError(f"--episode {args.episode!r}: write it as DIR:K, e.g. data/default:12")
     result = Captioner(args.run).caption_episode(data_dir, int(index))
     print(result.sentence)
     print(f"p(collision) = {result.p_collision:.3f}")
@@ -62,7 +62,7 @@ def _caption(args: argparse.Namespace) -> None:
 
 
 def _table(args: argparse.Namespace) -> None:
-    from bila_model.table import TableSpec, make_table
+    from bila_model.experiments.table import TableSpec, make_table
 
     path = make_table(TableSpec(args.data, args.cam, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs))
     print(path.read_text(encoding="utf-8"))
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args) or 0
-    except (BilaError, ValueError) as error:
+    except BilaError as error:
         print(f"bila-model: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,7 +1,7 @@
 """Episodes as model inputs: arrays at the training resolution, vocabulary, torch datasets.
 
-The models read bila_sim's HDF5 shards through `bila_sim.dataset.DatasetDir` and
-nothing else of bila_sim. Images are resized once to `IMAGE_SIZE` (112 px: small
+The models read bila_sim's HDF5 shards as `bila_sim.EpisodeRecord`s (through
+`bila_sim.DatasetDir` and `bila_sim.data.ShardReader`). Images are resized once to `IMAGE_SIZE` (112 px: small
 CNNs trained from scratch on 2 CPU cores) and kept in memory as uint8 / float16;
 the resized arrays of a dataset are cached next to it (``.cache/``), keyed by
 the manifest's checksums, so a second run does not decode the shards again.
@@ -14,66 +14,38 @@ collision label, and the reference captions.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
-import re
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import torch
+from torch.nn import functional as F
 from tqdm import tqdm
 
-from bila_sim.dataset import DatasetDir, DatasetError, ShardReader
+from bila_sim import DatasetDir, DatasetError, EpisodeRecord, Outcome
+from bila_sim.data import ShardReader
+from bila_sim.language import LANGS
+
+if TYPE_CHECKING:
+    from bila_model.models import CollisionAttentionModel
+from bila_sim.language import tokenize
 
 IMAGE_SIZE = 112
 DEPTH_RANGE = 3.0
 """Depth (m) mapped to 1.0; farther is clipped (the destination is within ~1.5 m)."""
+CACHE_VERSION = 2
+"""Bumped when the cached arrays' layout changes (2: outcomes stored as Outcome tuples)."""
 MAX_OBSTACLES = 12
 PAD, BOS, EOS, UNK = 0, 1, 2, 3
 SPECIALS = ("<pad>", "<bos>", "<eos>", "<unk>")
 MAX_TOKENS = 64
 """Longest caption kept (tokens, with <bos> and <eos>); longer ones are cut."""
-
-
-def english_tokens(text: str) -> list[str]:
-    """Lower-cased words and apostrophes ("rubik's" stays one token); punctuation dropped."""
-    return re.findall(r"[a-z]+(?:'[a-z]+)?", text.lower())
-
-
-def japanese_tokens(text: str) -> list[str]:
-    """SudachiPy split mode C with the core dictionary (keeps ペットボトル whole), no punctuation."""
-    return _sudachi()(text)
-
-
-@cache
-def _sudachi():
-    """The SudachiPy tokenizer (split mode C, core dictionary), loaded on first Japanese use;
-    punctuation and whitespace (parts of speech 補助記号 and 空白) are dropped."""
-    try:
-        from sudachipy import Dictionary, SplitMode
-        from sudachipy.errors import SudachiError
-    except ImportError:
-        raise ImportError("Japanese needs SudachiPy: pip install -e '.[ja]'") from None
-    try:
-        tokenizer = Dictionary(dict="core").tokenizer(mode=SplitMode.C)
-    except (ImportError, SudachiError):
-        raise ImportError("Japanese needs the SudachiPy core dictionary: pip install -e '.[ja]'") from None
-
-    def split(text: str) -> list[str]:
-        return [m.surface() for m in tokenizer.tokenize(text) if m.part_of_speech()[0] not in ("補助記号", "空白")]
-
-    return split
-
-
-def tokenize(text: str, lang: str) -> list[str]:
-    if lang == "en":
-        return english_tokens(text)
-    if lang == "ja":
-        return japanese_tokens(text)
-    raise ValueError(f"unknown language {lang!r}; use en or ja")
 
 
 @dataclass
@@ -139,7 +111,7 @@ class EpisodeArrays:
     obstacle_ids: np.ndarray
     collision: np.ndarray
     captions: dict[int, dict[str, list[str]]]
-    outcomes: dict[int, dict]
+    outcomes: dict[int, list[Outcome]]
     names: dict[int, dict[int, str]]
 
     def __len__(self) -> int:
@@ -158,34 +130,52 @@ def _resize(image: np.ndarray, size: int, interpolation: int) -> np.ndarray:
     return cv2.resize(image, (size, size), interpolation=interpolation)
 
 
-def _depth(mm: np.ndarray, size: int) -> np.ndarray:
-    metres = np.where(mm == 0, DEPTH_RANGE * 1000, mm).astype(np.float32) / 1000.0
-    return np.clip(_resize(metres, size, cv2.INTER_AREA) / DEPTH_RANGE, 0, 1).astype(np.float16)
+def _rgbd(rgb: np.ndarray, depth: np.ndarray, size: int) -> np.ndarray:
+    """(4, size, size) uint8: RGB, and depth in metres / `DEPTH_RANGE` (nothing hit counts as far) x 255."""
+    metres = np.where(np.isfinite(depth), depth, DEPTH_RANGE).astype(np.float32)
+    scaled = np.clip(_resize(metres, size, cv2.INTER_AREA) / DEPTH_RANGE, 0, 1).astype(np.float16)
+    colour = _resize(rgb, size, cv2.INTER_AREA).transpose(2, 0, 1)
+    return np.concatenate([colour, (scaled * 255).astype(np.uint8)[None]])
 
 
-def encode_episode(e: dict, size: int) -> dict:
-    """Model inputs of one episode (a shard's episode dict, or a live scene's in that form)."""
-    scale = size / e["rgb"].shape[0]
-    rgb = _resize(e["rgb"], size, cv2.INTER_AREA)
-    target = _resize(e["target_rgb"], size, cv2.INTER_AREA)
-    inst = e["instances"]
-    obstacle = [i for i, r in enumerate(inst["role"]) if r == "obstacle"]
+def episode_inputs(rgb: np.ndarray, depth: np.ndarray, segmentation: np.ndarray, target_rgb: np.ndarray,
+                   target_depth: np.ndarray, placement_map: np.ndarray,
+                   obstacles: Sequence[tuple[int, tuple[float, float, float, float] | None]],
+                   size: int = IMAGE_SIZE) -> dict[str, np.ndarray]:
+    """Model inputs of one episode at ``size``: the one preprocessing path, for stored episodes
+    (`record_inputs`), the CAM guiding the policy (`bila_model.provider`) and live captioning.
+
+    Depth is in metres (inf where nothing was hit, as both an `Observation` and an
+    `EpisodeRecord` hold it); ``obstacles`` are (instance id, pixel box or None) in order.
+    """
+    scale = size / rgb.shape[0]
     boxes = np.zeros((MAX_OBSTACLES, 4), np.float32)
     mask = np.zeros(MAX_OBSTACLES, bool)
     ids = np.zeros(MAX_OBSTACLES, np.uint8)
-    for slot, i in enumerate(obstacle[:MAX_OBSTACLES]):
-        box = np.asarray(inst["box"][i], np.float32)
-        if np.all(np.isfinite(box)):
-            boxes[slot], mask[slot] = box * scale, True
-        ids[slot] = inst["id"][i]
+    for slot, (inst_id, box) in enumerate(obstacles[:MAX_OBSTACLES]):
+        if box is not None:
+            boxes[slot], mask[slot] = np.asarray(box, np.float32) * scale, True
+        ids[slot] = inst_id
     return {
-        "rgbd": np.concatenate([rgb.transpose(2, 0, 1), (_depth(e["depth"], size) * 255).astype(np.uint8)[None]]),
-        "placement": _resize(e["placement_map"], size, cv2.INTER_AREA)[None],
-        "target": np.concatenate([target.transpose(2, 0, 1),
-                                  (_depth(e["target_depth"], size) * 255).astype(np.uint8)[None]]),
+        "rgbd": _rgbd(rgb, depth, size),
+        "placement": _resize(placement_map, size, cv2.INTER_AREA)[None],
+        "target": _rgbd(target_rgb, target_depth, size),
         "boxes": boxes, "box_mask": mask, "obstacle_ids": ids,
-        "segmentation": _resize(e["segmentation"], size, cv2.INTER_NEAREST),
+        "segmentation": _resize(segmentation, size, cv2.INTER_NEAREST),
     }
+
+
+def record_inputs(record: EpisodeRecord, size: int = IMAGE_SIZE) -> dict[str, np.ndarray]:
+    """`episode_inputs` of a stored episode."""
+    return episode_inputs(record.rgb, record.depth, record.segmentation, record.target_rgb, record.target_depth,
+                          record.placement_map, [(i.id, i.box) for i in record.obstacles], size)
+
+
+def as_arrays(inputs: dict[str, np.ndarray], index: int = 0) -> EpisodeArrays:
+    """One episode's inputs (no references, no outcomes) as `EpisodeArrays`, for live captioning."""
+    return EpisodeArrays(np.array([index]), *(inputs[k][None] for k in ("rgbd", "placement", "target", "boxes",
+                                                                       "box_mask", "segmentation", "obstacle_ids")),
+                         np.array([False]), {index: {"en": [], "ja": []}}, {index: []}, {index: {}})
 
 
 def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: int = IMAGE_SIZE,
@@ -194,8 +184,9 @@ def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: in
     (``cache=False``: decode without reading or writing it, for a single episode)."""
     data = DatasetDir(data_dir)
     wanted = None if indices is None else set(int(k) for k in indices)
-    key = hashlib.sha256(json.dumps([data.manifest["splits_sha256"], [s["sha256"] for s in data.manifest["shards"]],
-                                     size, sorted(wanted) if wanted is not None else None]).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([CACHE_VERSION, data.manifest["splits_sha256"],
+                                     [s["sha256"] for s in data.manifest["shards"]], size,
+                                     sorted(wanted) if wanted is not None else None]).encode()).hexdigest()[:16]
     path = data.path / ".cache" / f"arrays-{size}-{key}.npz"
     meta_path = path.with_suffix(".json")
     if cache and path.exists() and meta_path.exists():
@@ -213,7 +204,8 @@ def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: in
     return EpisodeArrays(
         arrays["index"], arrays["rgbd"], arrays["placement"], arrays["target"], arrays["boxes"],
         arrays["box_mask"], arrays["segmentation"], arrays["obstacle_ids"], arrays["collision"],
-        {int(k): v for k, v in meta["captions"].items()}, {int(k): v for k, v in meta["outcomes"].items()},
+        {int(k): v for k, v in meta["captions"].items()},
+        {int(k): [Outcome(*o) for o in v] for k, v in meta["outcomes"].items()},
         {int(k): {int(i): n for i, n in v.items()} for k, v in meta["names"].items()})
 
 
@@ -230,16 +222,14 @@ def _decode(data: DatasetDir, wanted: set[int] | None, size: int, progress: bool
                 k = int(index[row])
                 if wanted is not None and k not in wanted:
                     continue
-                e = reader.episode(row)
-                for name, value in encode_episode(e, size).items():
+                record = reader.record(row)
+                for name, value in record_inputs(record, size).items():
                     columns[name].append(value)
                 columns["index"].append(k)
-                columns["collision"].append(bool(e["collision"]))
-                caps = e["captions"]
-                meta["captions"][k] = {lang: [t for lg, t in zip(caps["lang"], caps["text"], strict=True) if lg == lang]
-                                       for lang in ("en", "ja")}
-                meta["outcomes"][k] = e["outcomes"]
-                meta["names"][k] = dict(zip(e["instances"]["id"], e["instances"]["name"], strict=True))
+                columns["collision"].append(record.collision)
+                meta["captions"][k] = {lang: record.texts(lang) for lang in LANGS}
+                meta["outcomes"][k] = [dataclasses.astuple(o) for o in record.outcomes]
+                meta["names"][k] = record.names
                 bar.update(1)
     bar.close()
     if wanted is not None and len(columns["index"]) != len(wanted):
@@ -257,3 +247,71 @@ def image_tensors(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Te
         "boxes": torch.from_numpy(arrays.boxes[rows]),
         "box_mask": torch.from_numpy(arrays.box_mask[rows]),
     }
+
+
+def batches(n: int, batch_size: int, rng: np.random.Generator | None) -> Iterator[np.ndarray]:
+    """Row indices of each batch: shuffled by ``rng`` (training) or in order (evaluation)."""
+    order = rng.permutation(n) if rng is not None else np.arange(n)
+    for start in range(0, n, batch_size):
+        yield order[start:start + batch_size]
+
+
+def limit_indices(indices: list[int], limit: int | None) -> list[int]:
+    """The first ``limit`` of ``indices`` (all of them for None): the ``--limit`` of quick runs."""
+    return indices if limit is None else indices[:limit]
+
+
+# ---- the frozen CAM's features and captioner batches ------------------------------------
+@torch.no_grad()
+def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
+                 batch_size: int = 64) -> dict[str, torch.Tensor]:
+    """The frozen CAM's outputs the captioner reads, for ``rows`` (float16 in memory)."""
+    out: dict[str, list] = {k: [] for k in ("features", "attention", "target_map", "placement")}
+    for r in batches(len(rows), batch_size, None):
+        batch = image_tensors(arrays, rows[r])
+        o = cam(batch["rgbd"], batch["placement"], batch["target"])
+        out["features"].append(o.features.half())
+        out["attention"].append(o.attention.half())
+        out["target_map"].append(o.target_map.half())
+        out["placement"].append(F.adaptive_avg_pool2d(batch["placement"], o.attention.shape[-1])[:, 0].half())
+    return {k: torch.cat(v) for k, v in out.items()}
+
+
+@dataclass
+class CaptionData:
+    """Everything a captioner needs of one split, in episode order."""
+
+    index: list[int]
+    features: dict[str, torch.Tensor]
+    boxes: torch.Tensor
+    box_code: torch.Tensor
+    box_mask: torch.Tensor
+    references: list[list[str]]
+    tokens: list[list[list[int]]]
+
+
+def caption_data(arrays: EpisodeArrays, cam: CollisionAttentionModel, indices: list[int], vocab: Vocabulary,
+                 lang: str) -> CaptionData:
+    rows = arrays.rows(indices)
+    refs = [arrays.captions[int(arrays.index[r])][lang] for r in rows]
+    boxes = arrays.boxes[rows]
+    return CaptionData(
+        indices, cam_features(cam, arrays, rows), torch.from_numpy(boxes),
+        torch.from_numpy(np.stack([box_code(b, IMAGE_SIZE) for b in boxes])),
+        torch.from_numpy(arrays.box_mask[rows]), refs,
+        [[vocab.encode(tokenize(t, lang)) for t in episode_refs] for episode_refs in refs])
+
+
+def _pad(sequences: list[list[int]]) -> torch.Tensor:
+    width = max(len(s) for s in sequences)
+    return torch.tensor([s + [PAD] * (width - len(s)) for s in sequences], dtype=torch.long)
+
+
+def captioner_batch(data: CaptionData, rows: np.ndarray, choice: list[int] | None = None) -> dict[str, torch.Tensor]:
+    """A batch of ``rows``: reference ``choice[i]`` of each (default the first)."""
+    picks = choice or [0] * len(rows)
+    batch = {k: v[rows].float() for k, v in data.features.items()}
+    batch.update(boxes=data.boxes[rows], box_code=data.box_code[rows], box_mask=data.box_mask[rows],
+                 tokens=_pad([data.tokens[r][c] if data.tokens[r] else [BOS]  # no references: a live scene
+                              for r, c in zip(rows, picks, strict=True)]))
+    return batch

@@ -15,10 +15,12 @@ import cv2
 import numpy as np
 import torch
 
-from bila_model.data import IMAGE_SIZE, EpisodeArrays, encode_episode, image_tensors, load_arrays
-from bila_model.decode import DecodeOptions
-from bila_model.pipeline import caption_data, load_cam, load_captioner, predict
-from bila_sim.dataset import DatasetDir
+from bila_model.data import EpisodeArrays, as_arrays, caption_data, episode_inputs, image_tensors, load_arrays
+from bila_model.evaluate import predict
+from bila_model.models import DecodeOptions
+from bila_model.runs import load_cam, load_captioner
+from bila_sim import ConfigError, DatasetDir, GeometricAttention, PlacementPolicy, instance_boxes
+from bila_sim.viz import label, write_png
 
 
 @dataclass
@@ -38,8 +40,6 @@ class CaptionResult:
 
     def save(self, path: str | Path) -> None:
         """The overlay with the sentence and p(collision) under it, as PNG."""
-        from bila_sim.preview import label, write_png
-
         image = cv2.resize(self.overlay(), (448, 448), interpolation=cv2.INTER_LINEAR)
         write_png(path, label(label(image, f"p(collision) = {self.p_collision:.2f}"), self.sentence[:80]))
 
@@ -63,30 +63,19 @@ class Captioner:
 
     def caption_episode(self, data_dir: str | Path, index: int) -> CaptionResult:
         """Caption stored episode ``index`` of the dataset in ``data_dir``."""
-        rgb = DatasetDir(data_dir).episode(index)["rgb"]
+        rgb = DatasetDir(data_dir).record(index).rgb
         return self._caption(load_arrays(data_dir, [index], progress=False, cache=False), rgb)
 
     def caption_scene(self, scene, plan=None, rng: np.random.Generator | None = None) -> CaptionResult:
         """Caption a live `bila_sim.Scene` before acting; without ``plan``, bila_sim's policy
         plans one with the geometric attention (``rng`` required then)."""
-        from bila_sim.episode import depth_to_mm, instance_boxes
-        from bila_sim.policy import GeometricAttention, PlacementPolicy
-
         obs = scene.observe()
         if plan is None:
             if rng is None:
-                raise ValueError("caption_scene needs a plan, or an rng to plan one with")
+                raise ConfigError("caption_scene needs a plan, or an rng to plan one with")
             plan = PlacementPolicy().plan(scene, obs, GeometricAttention()(scene, obs), rng)
         boxes = instance_boxes(obs.segmentation)
-        episode = {
-            "rgb": obs.rgb, "depth": depth_to_mm(obs.depth), "target_rgb": obs.target_rgb,
-            "target_depth": depth_to_mm(obs.target_depth), "placement_map": plan.placement_map,
-            "segmentation": obs.segmentation,
-            "instances": {"id": [i.id for i in scene.instances], "role": [i.role for i in scene.instances],
-                          "box": [list(boxes.get(i.id, (np.nan,) * 4)) for i in scene.instances]},
-        }
-        enc = encode_episode(episode, IMAGE_SIZE)
-        arrays = EpisodeArrays(np.array([0]), *(enc[k][None] for k in ("rgbd", "placement", "target", "boxes",
-                                                                        "box_mask", "segmentation", "obstacle_ids")),
-                               np.array([False]), {0: {"en": [], "ja": []}}, {0: {}}, {0: {}})
-        return self._caption(arrays, obs.rgb)
+        obstacles = [(i.id, boxes.get(i.id)) for i in scene.instances if i.role == "obstacle"]
+        inputs = episode_inputs(obs.rgb, obs.depth, obs.segmentation, obs.target_rgb, obs.target_depth,
+                                plan.placement_map, obstacles)
+        return self._caption(as_arrays(inputs), obs.rgb)

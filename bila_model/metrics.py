@@ -41,19 +41,17 @@ sentences: ``object`` (collision episodes: is the obstacle of the primary
 interaction named), ``outcome`` (is the set of major consequences, tips over /
 falls off / rolls, exactly the true one) and ``collision`` (does it say that
 a collision happens exactly when one does). The statements are recognised with
-the caption grammar's own phrase lists (`bila_sim.captions`), so they read the
-captions' language, not a paraphrase of it.
+the language's parser (`bila_sim.language.parse`), which reads the grammar's own phrase
+lists, so they read the captions' language, not a paraphrase of it.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import subprocess
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import cache
 from types import TracebackType
 
 from pycocoevalcap.bleu.bleu import Bleu
@@ -63,17 +61,13 @@ from pycocoevalcap.rouge.rouge import Rouge
 from pycocoevalcap.tokenizer import ptbtokenizer
 from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
 
-from bila_model.data import japanese_tokens
-from bila_sim import captions as grammar
-from bila_sim.captions import MAJOR, STATES, mentioned_objects
-from bila_sim.events import FOREARM_ID, HAND_ID, TARGET_ID, Outcome
+from bila_sim.errors import ConfigError, MissingDependencyError
+from bila_sim.facts import COLLISION_KINDS, STATES, Outcome
+from bila_sim.language import LANGS, MAJOR, japanese_tokens, mentioned_objects, predicted_kinds, primary_object
 
-LANGS = ("en", "ja")
 NGRAM_METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
 MAJOR_STATES = tuple(k for k in MAJOR if k in STATES)
 """Consequences the ``outcome`` accuracy checks: tips_over, falls_off, rolls (every caption states them)."""
-COLLISION_KINDS = frozenset({"hit", "lands_on"})
-"""Stated kinds that say the robot touches an obstacle."""
 METEOR_EXIT_SECONDS = 10.0
 """How long `CaptionScorer.close` waits for METEOR's JVM to exit on end of input before killing it."""
 
@@ -125,7 +119,7 @@ def _check_references(references: Mapping[str, Sequence[str]]) -> None:
 
 def _require_java() -> None:
     if shutil.which("java") is None:
-        raise RuntimeError("the PTB tokenizer and METEOR run on Java, and `java` is not on PATH: "
+        raise MissingDependencyError("the PTB tokenizer and METEOR run on Java, and `java` is not on PATH: "
                            "install a Java runtime (e.g. apt-get install openjdk-17-jre-headless)")
 
 
@@ -133,7 +127,8 @@ def _ptb_tokenize(sentences: dict[tuple[str, int], str]) -> dict[tuple[str, int]
     """pycocoevalcap's PTB tokenisation of every sentence, in one JVM start."""
     folder = os.path.dirname(os.path.abspath(ptbtokenizer.__file__))
     if not os.access(folder, os.W_OK):
-        raise RuntimeError(f"pycocoevalcap's PTB tokenizer writes a temporary file into {folder}, which is not "
+        raise MissingDependencyError(f"pycocoevalcap's PTB tokenizer writes a temporary file into {folder}, "
+                                     "which is not "
                            "writable: install bila (and pycocoevalcap) into a virtual environment you own")
     _require_java()
     tokens = PTBTokenizer().tokenize({key: [{"caption": text}] for key, text in sentences.items()})
@@ -192,7 +187,7 @@ class CaptionScorer:
         Keys are item ids; ``references[key]`` holds one or more sentences.
         """
         if lang not in LANGS:
-            raise ValueError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
+            raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
         _check_inputs(predictions, references, "references")
         _check_references(references)
         res, gts = _tokenized(predictions, references, lang)
@@ -250,109 +245,6 @@ def _by_key(keys: list[str], scores: Iterable[float]) -> dict[str, float]:
     return {key: float(s) for key, s in zip(keys, scores, strict=True)}
 
 
-# ---- what a sentence states -----------------------------------------------------------------
-
-_PLACEHOLDER = re.compile(r"\{(\w)\}")
-_EN_NOUN_PHRASE = r"(?:the|an?|one|another|that|it)\b"
-"""How every object or agent phrase of the grammar begins ("the apple", "one of the apples", "it")."""
-_EN_PHRASE_REST = r"(?:(?!\b(?:and|will|which|while|so|but|because|since)\b)[^,.])*?"
-"""The rest of a noun phrase: never past a clause boundary."""
-
-
-def _template_regex(template: str, slot: Callable[[str, bool], str]) -> tuple[str, int]:
-    """A grammar template as a regex and its specificity: literal characters, plus one per slot
-    kept (so "topple {o}" ranks above "topple").
-
-    A leading placeholder (the subject) is dropped, since it tells nothing; the
-    others become ``slot(name, is_last)``, with an empty slot at the end dropped
-    together with the space before it.
-    """
-    parts = _PLACEHOLDER.split(template)
-    if len(parts) > 1 and not parts[0].strip():
-        parts = parts[2:]
-        parts[0] = parts[0].lstrip()
-    if len(parts) > 1 and not parts[-1].strip() and not slot(parts[-2], True):
-        parts = parts[:-2]
-        parts[-1] = parts[-1].rstrip()
-    regex = re.escape(parts[0])
-    for k in range(1, len(parts), 2):
-        regex += slot(parts[k], k == len(parts) - 2 and not parts[-1]) + re.escape(parts[k + 1])
-    return regex, sum(len(p.strip()) for p in parts[0::2]) + len(parts) // 2
-
-
-def _en_slot(name: str, last: bool) -> str:
-    if name == "d":  # the destination, after a literal "the"
-        return "" if last else r"[^,.]+?"
-    return _EN_NOUN_PHRASE if last else _EN_NOUN_PHRASE + _EN_PHRASE_REST
-
-
-def _ja_slot(name: str, last: bool) -> str:
-    return r"[^、。]+?"
-
-
-def _en_phrase(template: str) -> tuple[str, int]:
-    """An English template as a whole-word regex."""
-    regex, size = _template_regex(template.lower(), _en_slot)
-    return r"(?<![a-z'])" + regex + r"(?![a-z])", size
-
-
-def _ja_phrase(template: str | grammar.JaVerb) -> tuple[str, int]:
-    """A Japanese opening, or a predicate (complement, verb, class) with its verb in any form
-    the grammar conjugates it to (dictionary form, 連用形, て形). The subject may stand between
-    an object complement and its verb (the object-first order: 白いコップにペットボトルが当たる)."""
-    if isinstance(template, str):
-        return _template_regex(template, _ja_slot)
-    complement, verb, cls = template
-    regex, size = _template_regex(complement, _ja_slot)
-    regex += r"(?:[^、。]*?が)?" if complement.startswith("{o}") else ""
-    forms = sorted({verb, *grammar.conjugate(verb, cls)}, key=len, reverse=True)
-    return regex + "(?:" + "|".join(map(re.escape, forms)) + ")", size + len(forms[-1])
-
-
-def _phrase_groups(lang: str) -> list[tuple[list[tuple[str, int]], set[str]]]:
-    """(phrase regexes with their specificity, kinds each one states), from the grammar's own lists."""
-    g = grammar
-    if lang == "en":
-        groups = [((*g.EN_SAFE, *g.EN_SAFE_ONLY), {"safe"}),
-                  ((*g.EN_HIT, *g.EN_KNOCK, *g.EN_PASSIVE_HIT), {"hit"}), (g.EN_LAND, {"lands_on"})]
-        for kind in STATES:
-            groups += [((*g.EN_STATE[kind], *g.EN_STATE_CAUSED[kind]), {kind}),
-                       ((*g.EN_FUSED[kind], *g.EN_FUSED_PASSIVE[kind]), {"hit", kind})]
-        return [([_en_phrase(t) for t in templates], kinds) for templates, kinds in groups]
-    groups = [(tuple(opening for opening, _, _ in g.JA_SAFE), {"safe"}),
-              ((*g.JA_HIT, *g.JA_KNOCK), {"hit"}), (g.JA_LAND, {"lands_on"})]
-    for kind in STATES:
-        groups += [((*g.JA_STATE[kind], *g.JA_STATE_CAUSED[kind]), {kind}), (g.JA_FUSED[kind], {"hit", kind})]
-    return [([_ja_phrase(t) for t in templates], kinds) for templates, kinds in groups]
-
-
-@cache
-def _phrases(lang: str) -> tuple[tuple[re.Pattern[str], frozenset[str]], ...]:
-    """Every phrase pattern with its kinds, most specific first: a phrase found is blanked out,
-    so that its words are not read again as part of a shorter one ("topple over" is not
-    "topple {o}", "周りの物に当たることなく" is not "{o}に当たる")."""
-    table: dict[str, tuple[int, set[str]]] = {}
-    for phrases, kinds in _phrase_groups(lang):
-        for regex, size in phrases:
-            table[regex] = (size, table.get(regex, (size, set()))[1] | kinds)
-    ranked = sorted(table.items(), key=lambda item: -item[1][0])
-    return tuple((re.compile(regex), frozenset(kinds)) for regex, (_, kinds) in ranked)
-
-
-def predicted_kinds(text: str, lang: str) -> set[str]:
-    """The outcome kinds a sentence states: "hit" (any contact, knocks included), "lands_on",
-    "tips_over", "falls_off", "rolls", "pushed", and "safe" for a no-contact sentence."""
-    if lang not in LANGS:
-        raise ValueError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
-    rest = text.lower() if lang == "en" else text
-    found: set[str] = set()
-    for pattern, kinds in _phrases(lang):
-        rest, n = pattern.subn("#", rest)
-        if n:
-            found |= kinds
-    return found
-
-
 # ---- grounded accuracies --------------------------------------------------------------------
 
 
@@ -364,19 +256,6 @@ class GroundTruth:
     outcomes: list[Outcome]
     names: dict[int, str]
     collision: bool
-
-
-def primary_object(outcomes: list[Outcome], names: dict[int, str]) -> str | None:
-    """Catalogue name of the obstacle of the primary interaction, the one every caption names:
-    the first lands_on, else the target's first hit, else the hand's or forearm's first hit;
-    ``None`` when nothing is touched."""
-    for test in (lambda o: o.kind == "lands_on",
-                 lambda o: o.kind == "hit" and o.subject == TARGET_ID,
-                 lambda o: o.kind == "hit" and o.subject in (HAND_ID, FOREARM_ID)):
-        for o in outcomes:
-            if test(o):
-                return names[o.object]
-    return None
 
 
 def grounded_scores(predictions: dict[str, str], episodes: dict[str, GroundTruth],

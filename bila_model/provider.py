@@ -6,8 +6,9 @@ the planned placement as an input, but the policy needs the map before it has
 a plan, so the provider shows the CAM an empty placement map: the map then says
 where on the destination a placement of this target would be risky.
 
-bila_sim creates this provider only when a configuration asks for
-``attention.provider = "cam"``; nothing else in bila_sim imports torch.
+bila_sim finds this provider through the ``bila_sim.attention`` entry point that
+bila_model declares (``cam = "bila_model.provider:cam_attention"``) and loads it
+only when a configuration asks for ``attention.provider = "cam"``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from bila_model.data import DEPTH_RANGE, IMAGE_SIZE
+from bila_model.data import as_arrays, episode_inputs, image_tensors
 
 
 class CamAttention:
@@ -27,23 +28,21 @@ class CamAttention:
     name = "cam"
 
     def __init__(self, run: str | Path) -> None:
-        from bila_model.pipeline import load_cam
+        from bila_model.runs import load_cam
 
-        torch.set_num_threads(1)  # one generation worker per core
         self.model, _ = load_cam(run)
-
-    @staticmethod
-    def _rgbd(rgb: np.ndarray, depth: np.ndarray) -> torch.Tensor:
-        small = cv2.resize(rgb, (IMAGE_SIZE, IMAGE_SIZE), interpolation=cv2.INTER_AREA)
-        d = np.where(np.isfinite(depth), depth, DEPTH_RANGE).astype(np.float32)
-        d = np.clip(cv2.resize(d, (IMAGE_SIZE, IMAGE_SIZE), interpolation=cv2.INTER_AREA) / DEPTH_RANGE, 0, 1)
-        return torch.from_numpy(np.concatenate([small.transpose(2, 0, 1) / 255.0, d[None]]).astype(np.float32))
 
     @torch.no_grad()
     def __call__(self, scene, observation) -> np.ndarray:
-        rgbd = self._rgbd(observation.rgb, observation.depth)[None]
-        target = self._rgbd(observation.target_rgb, observation.target_depth)[None]
-        empty = torch.zeros(1, 1, IMAGE_SIZE, IMAGE_SIZE)
-        attention = self.model(rgbd, empty, target).attention[0].numpy()
+        empty = np.zeros(observation.segmentation.shape, np.uint8)  # the plan comes after the map
+        inputs = episode_inputs(observation.rgb, observation.depth, observation.segmentation,
+                                observation.target_rgb, observation.target_depth, empty, [])
+        batch = image_tensors(as_arrays(inputs), np.array([0]))
+        attention = self.model(batch["rgbd"], batch["placement"], batch["target"]).attention[0].numpy()
         h, w = observation.rgb.shape[:2]
         return cv2.resize(attention, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+
+
+def cam_attention(options) -> CamAttention:
+    """The entry point's factory: the CAM run named by the configuration's ``attention.cam_run``."""
+    return CamAttention(options.cam_run)

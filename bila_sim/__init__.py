@@ -4,7 +4,9 @@ Importing this package starts nothing: no GL context, no torch. Rendering
 starts on the first `Scene.observe` (set ``MUJOCO_GL=egl`` before importing
 mujoco on a machine without a screen).
 
-Quick start::
+This module is the public API, what users and bila_model import; the
+subpackages (`world`, `episode`, `language`, `data`, `viz`) export the rest of
+their public names from their own ``__init__``. Quick start::
 
     import bila_sim
     scene = bila_sim.make_scene(seed=0, destination="desk")
@@ -12,23 +14,57 @@ Quick start::
     scene.step(500)                # one simulated second
 """
 
-from bila_sim.catalog import (
-                              DESTINATIONS,
-                              OBJECTS,
-                              ROOMS,
-                              get_destination,
-                              get_object,
-                              get_room,
-                              obstacles,
-                              targets,
-)
-from bila_sim.errors import AssetError, BilaError, ConfigError, SceneSamplingError, UnknownNameError
-from bila_sim.scene import Instance, Observation, Scene, SceneOptions, make_scene, sample_scene
-
 __version__ = "0.1.0"
 
+from bila_sim.config import GeneratorConfig, load_config  # noqa: E402
+from bila_sim.data import DatasetDir, DatasetError, EpisodeRecord, InstanceRecord, episode_rng, generate  # noqa: E402
+from bila_sim.episode import Episode, GeometricAttention, MotionOptions, PlacementPolicy, Plan, run_episode  # noqa: E402
+from bila_sim.errors import (  # noqa: E402
+    AssetError,
+    BilaError,
+    ConfigError,
+    MissingDependencyError,
+    SceneSamplingError,
+    UnknownNameError,
+)
+from bila_sim.facts import (  # noqa: E402
+    DESTINATION_ID,
+    FIRST_OBSTACLE_ID,
+    FOREARM_ID,
+    HAND_ID,
+    OUTCOME_KINDS,
+    TARGET_ID,
+    ContactEvent,
+    Outcome,
+    is_collision,
+    touched_obstacles,
+)
+from bila_sim.viz.preview import observation_strip  # noqa: E402
+from bila_sim.world import (  # noqa: E402
+    DESTINATIONS,
+    HEAD_CAMERA,
+    OBJECTS,
+    ROOMS,
+    Instance,
+    Observation,
+    Scene,
+    SceneOptions,
+    get_destination,
+    get_object,
+    get_room,
+    instance_boxes,
+    make_scene,
+    obstacles,
+    sample_scene,
+    targets,
+)
+
 __all__ = [
-    "DESTINATIONS", "OBJECTS", "ROOMS", "AssetError", "BilaError", "ConfigError", "Instance",
-    "Observation", "Scene", "SceneOptions", "SceneSamplingError", "UnknownNameError",
-    "get_destination", "get_object", "get_room", "make_scene", "obstacles", "sample_scene", "targets",
+    "DESTINATIONS", "DESTINATION_ID", "FIRST_OBSTACLE_ID", "FOREARM_ID", "HAND_ID", "HEAD_CAMERA", "OBJECTS",
+    "OUTCOME_KINDS", "ROOMS", "TARGET_ID", "AssetError", "BilaError", "ConfigError", "ContactEvent", "DatasetDir",
+    "DatasetError", "Episode", "EpisodeRecord", "GeneratorConfig", "GeometricAttention", "Instance",
+    "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation", "Outcome", "PlacementPolicy",
+    "Plan", "Scene", "SceneOptions", "SceneSamplingError", "UnknownNameError", "episode_rng", "generate",
+    "get_destination", "get_object", "get_room", "instance_boxes", "is_collision", "load_config", "make_scene",
+    "observation_strip", "obstacles", "run_episode", "sample_scene", "targets", "touched_obstacles",
 ]

@@ -15,7 +15,7 @@ from bila_sim.errors import BilaError, ConfigError
 
 
 def _catalog(args: argparse.Namespace) -> None:
-    from bila_sim.catalog import catalog_dict
+    from bila_sim.world.catalog import catalog_dict
 
     data = catalog_dict()
     if args.json:
@@ -28,7 +28,7 @@ def _catalog(args: argparse.Namespace) -> None:
 
 
 def _preview(args: argparse.Namespace) -> None:
-    from bila_sim.preview import contact_sheet, write_png
+    from bila_sim.viz.preview import contact_sheet, write_png
 
     sheet = contact_sheet(args.seed, args.size)
     write_png(args.out, sheet)
@@ -38,7 +38,7 @@ def _preview(args: argparse.Namespace) -> None:
 def _assets(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from bila_sim.assets import ASSET_DIR, bake
+    from bila_sim.world.assets import ASSET_DIR, bake
 
     out = Path(args.out) if args.out else ASSET_DIR
     if not out.parent.is_dir():
@@ -49,7 +49,7 @@ def _assets(args: argparse.Namespace) -> None:
 
 def _generate(args: argparse.Namespace) -> None:
     from bila_sim.config import load_config, with_attention
-    from bila_sim.generate import generate
+    from bila_sim.data.generate import generate
 
     config = load_config(args.config)
     if args.attention:
@@ -69,20 +69,23 @@ def _generate(args: argparse.Namespace) -> None:
 
 
 def _validate(args: argparse.Namespace) -> None:
-    from bila_sim.validate import validate
+    from bila_sim.data.validate import validate
 
     print("\n".join(validate(args.dir)))
 
 
 def _show(args: argparse.Namespace) -> None:
-    from bila_sim.show import episode_sheet
+    from bila_sim.data import DatasetDir, replay_frames
+    from bila_sim.viz import episode_sheet
 
-    episode_sheet(args.dir, args.episode, args.out)
+    episode = DatasetDir(args.dir).record(args.episode)
+    report, frames = replay_frames(args.dir, args.episode, (episode.first_hit_step, episode.steps - 1))
+    episode_sheet(episode, frames, report.agrees, args.out)
     print(f"wrote {args.out} (episode {args.episode})")
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from bila_sim.replay import replay
+    from bila_sim.data.replay import replay
 
     report = replay(args.dir, args.episode)
     print("\n".join(report.lines()))
@@ -90,13 +93,15 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _card(args: argparse.Namespace) -> None:
-    from bila_sim.card import write_card
+    from bila_sim.data.card import write_card
 
     write_card(args.dir, args.out)
     print(f"wrote {args.out}")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from bila_sim.episode.policy import attention_providers
+
     parser = argparse.ArgumentParser(prog="bila-sim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("catalog", help="list the rooms, destinations, obstacles and targets")
@@ -113,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py; default: built-in)")
-    p.add_argument("--attention", choices=("geometric", "cam"),
+    p.add_argument("--attention", choices=list(attention_providers()),
                    help="attention provider of the placement policy (overrides the configuration)")
     p.add_argument("--cam-run", help="with --attention cam: the trained CAM run folder")
     p.add_argument("--part", help="I/N: make only shards s with s %% N == I (one machine of N), no index")

@@ -24,10 +24,10 @@ import typing
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
-from bila_sim.episode import MotionOptions
+from bila_sim.episode.policy import AttentionProvider, PlacementPolicy, attention_providers, make_attention
+from bila_sim.episode.run import MotionOptions
 from bila_sim.errors import ConfigError, UnknownNameError
-from bila_sim.policy import AttentionProvider, GeometricAttention, PlacementPolicy
-from bila_sim.scene import SceneOptions
+from bila_sim.world.scene import SceneOptions
 
 UNSEEN_OBSTACLES = ("alarm_clock", "vase")
 """Obstacle types held out of training in the ``unseen_objects`` split. Scenes hold
@@ -43,9 +43,10 @@ class AttentionOptions:
     cam_run: str | None = None
 
     def __post_init__(self) -> None:
-        if self.provider not in PROVIDERS:
+        providers = attention_providers()
+        if self.provider not in providers:
             raise ConfigError(f"attention.provider={self.provider!r}; valid providers are: "
-                              + ", ".join(PROVIDERS))
+                              + ", ".join(providers))
         if not 0.001 <= self.sigma <= 0.5:
             raise ConfigError(f"attention.sigma={self.sigma} must be in [0.001, 0.5] m")
         if self.provider == "cam" and not self.cam_run:
@@ -53,15 +54,9 @@ class AttentionOptions:
                               "(bila-model train cam)")
 
     def provider_instance(self) -> AttentionProvider:
-        """The provider; the CAM one imports torch and bila_model, and only then."""
-        if self.provider == "cam":
-            from bila_model.provider import CamAttention
-
-            return CamAttention(self.cam_run)
-        return GeometricAttention(sigma=self.sigma)
-
-
-PROVIDERS = ("geometric", "cam")
+        """The provider, found in the registry (`bila_sim.episode.policy.attention_providers`);
+        the CAM one imports torch and bila_model, and only then."""
+        return make_attention(self.provider, self)
 
 
 @dataclass(frozen=True)
@@ -75,7 +70,7 @@ class DatasetOptions:
     unseen_obstacles: tuple[str, ...] = UNSEEN_OBSTACLES
 
     def __post_init__(self) -> None:
-        from bila_sim import catalog
+        from bila_sim.world import catalog
 
         if not 1 <= self.shard_size <= 4096:
             raise ConfigError(f"dataset.shard_size={self.shard_size} must be in [1, 4096]")

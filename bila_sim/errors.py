@@ -38,3 +38,7 @@ class AssetError(BilaError):
 
 class ConfigError(BilaError, ValueError):
     """An option or configuration value that is out of range or malformed."""
+
+
+class MissingDependencyError(BilaError, ImportError):
+    """An optional dependency (an extra such as ``ja`` or ``model``) that is not installed."""

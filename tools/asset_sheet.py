@@ -18,9 +18,9 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bila_sim.assets import attach_object  # noqa: E402
-from bila_sim.catalog import OBJECTS, ObjectType  # noqa: E402
-from bila_sim.physics import CONTACT_SOLREF, new_spec  # noqa: E402
+from bila_sim.world.assets import attach_object  # noqa: E402
+from bila_sim.world.catalog import OBJECTS, ObjectType  # noqa: E402
+from bila_sim.world.physics import CONTACT_SOLREF, new_spec  # noqa: E402
 
 COLUMNS = 8
 LABEL_HEIGHT = 18

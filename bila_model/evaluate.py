@@ -1,0 +1,153 @@
+"""Evaluation: the CAM's collision metrics, and decoding and scoring a captioner on a split."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.metrics import roc_auc_score
+
+from bila_model.data import (
+    CaptionData,
+    EpisodeArrays,
+    Vocabulary,
+    batches,
+    caption_data,
+    captioner_batch,
+    image_tensors,
+    limit_indices,
+    load_arrays,
+)
+from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
+from bila_model.models import CaptionModel, CollisionAttentionModel, Datastore, DecodeOptions, encode_batch, generate
+from bila_model.runs import load_cam, load_captioner
+from bila_sim import DatasetDir, touched_obstacles
+
+
+def collided_mask(arrays: EpisodeArrays, row: int, size: int) -> np.ndarray:
+    """Pixels (at ``size``) of the obstacles the episode's outcomes say were touched."""
+    touched = touched_obstacles(arrays.outcomes[int(arrays.index[row])])
+    seg = arrays.segmentation[row]
+    mask = np.isin(seg, list(touched)).astype(np.float32)
+    n = seg.shape[0] // size
+    return mask.reshape(size, n, size, n).mean(axis=(1, 3))
+
+
+def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
+                batch_size: int) -> dict[str, float]:
+    """Loss, accuracy, F1, AUROC, and the attention mass on the truly collided objects."""
+    losses, probs, masses = [], [], []
+    for r in batches(len(rows), batch_size, None):
+        batch = image_tensors(arrays, rows[r])
+        out = model(batch["rgbd"], batch["placement"], batch["target"])
+        label = torch.from_numpy(arrays.collision[rows[r]])
+        losses.append(float(model.loss(out, label)) * len(r))
+        probs.append(torch.sigmoid(out.logit).numpy())
+        attention = out.attention.numpy()
+        for a, row in zip(attention, rows[r], strict=True):
+            if arrays.collision[row]:
+                m = collided_mask(arrays, row, a.shape[0])
+                if m.sum() > 0:
+                    masses.append(float((a * m).sum() / max(a.sum(), 1e-9)))
+    p = np.concatenate(probs)
+    y = arrays.collision[rows].astype(bool)
+    pred = p >= 0.5
+    tp, fp, fn = (pred & y).sum(), (pred & ~y).sum(), (~pred & y).sum()
+    return {"loss": float(sum(losses) / len(rows)), "accuracy": float((pred == y).mean()),
+            "f1": float(2 * tp / max(2 * tp + fp + fn, 1)), "auroc": _auroc(p, y),
+            "attention_on_collided": float(np.mean(masses)) if masses else float("nan")}
+
+
+def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
+            store: Datastore | None, lang: str, batch_size: int = 32) -> list[str]:
+    """Decoded sentences for every episode of ``data``."""
+    out = []
+    for r in batches(len(data.index), batch_size, None):
+        enc = encode_batch(model, captioner_batch(data, r))
+        out += [vocab.decode(ids, lang) for ids in generate(model, enc, options, store)]
+    return out
+
+
+@dataclass
+class EvalSplit:
+    """A split loaded once for scoring: the captioner inputs and each episode's ground truth."""
+
+    name: str
+    data: CaptionData
+    truth: dict  # episode id (str) -> bila_model.metrics.GroundTruth
+
+    @property
+    def keys(self) -> list[str]:
+        return [str(k) for k in self.data.index]
+
+
+def load_split(config: dict, vocab: Vocabulary, split: str, data_dir: str | Path | None = None,
+               limit: int | None = None, progress: bool = True) -> EvalSplit:
+    """``split`` of the run's caption split (or of ``data_dir``), through the run's frozen CAM."""
+    data_dir = data_dir or config["data"]
+    cam, _ = load_cam(config["cam_run"])
+    limit = limit if limit is not None else config["limit"]
+    indices = limit_indices(DatasetDir(data_dir).splits()["caption"][split], limit)
+    arrays = load_arrays(data_dir, indices, progress=progress)
+    truth = {}
+    for k in indices:
+        truth[str(k)] = GroundTruth(arrays.outcomes[k], arrays.names[k], bool(arrays.collision[arrays.rows([k])[0]]))
+    return EvalSplit(split, caption_data(arrays, cam, indices, vocab, config["lang"]), truth)
+
+
+def score_split(model: CaptionModel, vocab: Vocabulary, store: Datastore | None, split: EvalSplit,
+                options: DecodeOptions, lang: str, scorer: CaptionScorer) -> tuple[dict, dict, dict[str, str]]:
+    """Decode ``split`` and score it: corpus metrics, per-episode scores and the predictions.
+
+    The n-gram metrics come from pycocoevalcap over the whole split in one call
+    (``scorer``); the grounded accuracies
+    from the episodes' outcome records.
+    """
+    start = time.perf_counter()
+    sentences = predict(model, vocab, split.data, options, store, lang)
+    seconds = time.perf_counter() - start
+    predictions = {k: s or "." for k, s in zip(split.keys, sentences, strict=True)}
+    references = dict(zip(split.keys, split.data.references, strict=True))
+    ngram = scorer.score(predictions, references, lang)
+    grounded = grounded_scores(predictions, split.truth, lang)
+    metrics = {"split": split.name, "episodes": len(split.keys), **asdict(options),
+               "knn": store is not None and options.lam > 0, **ngram.corpus,
+               **{f"grounded_{k}": v for k, v in grounded.corpus.items()}, "decode_seconds": seconds}
+    per_item = {**ngram.per_item, **{f"grounded_{k}": v for k, v in grounded.per_item.items()}}
+    return metrics, per_item, predictions
+
+
+def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str | Path | None = None,
+             limit: int | None = None, progress: bool = True, decode: dict | None = None,
+             tag: str | None = None) -> dict:
+    """Decode ``split`` with a captioner run and score it; writes predictions and metrics JSON.
+
+    Decoding uses the run's options with ``beam`` and any of ``decode``'s
+    (``lam``, ``temperature``, ``k``) instead; the files are named
+    ``{predictions,metrics}-{split}-{tag or beam<N>}.json``.
+    """
+    run = Path(run)
+    model, vocab, config, store = load_captioner(run)
+    options = DecodeOptions(**{**config["decode"], "beam": beam, **(decode or {})})
+    loaded = load_split(config, vocab, split, data_dir, limit, progress)
+    with CaptionScorer() as scorer:
+        metrics, per_item, predictions = score_split(model, vocab, store, loaded, options, config["lang"], scorer)
+    name = f"{split}-{tag or f'beam{beam}'}"
+    (run / f"predictions-{name}.json").write_text(json.dumps(
+        [{"episode": int(k), "prediction": predictions[k], "references": refs}
+         for k, refs in zip(loaded.keys, loaded.data.references, strict=True)],
+        ensure_ascii=False, indent=1) + "\n", encoding="utf-8")
+    (run / f"metrics-{name}.json").write_text(json.dumps({**metrics, "per_item": per_item}, indent=1) + "\n",
+                                              encoding="utf-8")
+    return metrics
+
+
+def _auroc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve (scikit-learn's, ties averaged); NaN when one class is absent."""
+    if labels.all() or not labels.any():
+        return float("nan")
+    return float(roc_auc_score(labels, scores))

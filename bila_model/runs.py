@@ -1,0 +1,97 @@
+"""Run folders: what a finished training run holds, and loading it back.
+
+A run is a folder: ``config.json`` (what it is and how it was made), ``best.pt``
+(state dict of the selected epoch), ``last.pt`` (for resuming), ``log.csv``,
+``curves.png``, ``history.json`` when training stopped, and for captioners
+``vocab.json`` and ``datastore.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from bila_model.data import Vocabulary
+from bila_model.models import (
+    KNN_METHODS,
+    CamConfig,
+    CaptionerConfig,
+    CaptionModel,
+    CollisionAttentionModel,
+    Datastore,
+    build_captioner,
+)
+from bila_sim import BilaError
+
+
+class RunError(BilaError):
+    """A run folder that is missing, of another kind, or inconsistent with the data."""
+
+
+def read_run(run: str | Path, kind: str) -> dict:
+    """The ``config.json`` of a finished run of ``kind`` ("cam" or "captioner")."""
+    path = Path(run) / "config.json"
+    try:
+        config = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RunError(f"{run} is not a run folder (no config.json); train one with `bila-model train`") from None
+    if config.get("kind") != kind:
+        raise RunError(f"{run} is a {config.get('kind')!r} run, this needs a {kind!r} run")
+    if not (Path(run) / "best.pt").exists():
+        raise RunError(f"{run} has no best.pt: its training did not finish one epoch; resume it")
+    return config
+
+
+def write_config(run: Path, config: dict) -> None:
+    """Write ``run/config.json``; a run folder that holds another configuration is refused."""
+    path = run / "config.json"
+    if path.exists():
+        old = json.loads(path.read_text(encoding="utf-8"))
+        if {k: v for k, v in old.items() if k != "status"} != {k: v for k, v in config.items() if k != "status"}:
+            raise RunError(f"{run} holds a run with another configuration; use a new --out folder")
+    run.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(config, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+
+
+def load_weights(model: torch.nn.Module, state: dict, source: Path) -> None:
+    """``model.load_state_dict(state)``, failing in one actionable line when ``source`` holds the
+    weights of another version of the model (a run trained before its architecture changed)."""
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as error:
+        reason = str(error).splitlines()[0].rstrip(":. ")
+        raise RunError(f"{source} holds {type(model).__name__} weights of another code version ({reason}); "
+                         f"move {source.parent} away and train it again") from None
+
+
+def load_best(model: torch.nn.Module, run: Path) -> None:
+    """The run's best epoch into ``model`` (a run made by another code version fails in one line)."""
+    load_weights(model, torch.load(run / "best.pt", weights_only=True), run / "best.pt")
+
+
+def load_cam(run: str | Path) -> tuple[CollisionAttentionModel, dict]:
+    config = read_run(run, "cam")
+    model = CollisionAttentionModel(CamConfig(**config["cam"]))
+    load_best(model, Path(run))
+    return model.eval(), config
+
+
+def load_captioner(run: str | Path) -> tuple[CaptionModel, Vocabulary, dict, Datastore | None]:
+    config = read_run(run, "captioner")
+    vocab = Vocabulary.from_json((Path(run) / "vocab.json").read_text(encoding="utf-8"))
+    model = build_captioner(config["method"], CaptionerConfig(**config["model"]))
+    load_best(model, Path(run))
+    store_path = Path(run) / "datastore.pt"
+    store = Datastore.load(store_path) if store_path.exists() else None
+    return model.eval(), vocab, config, store
+
+
+def finished_run(run: Path, method: str) -> dict | None:
+    """The summary of a finished captioner run (training stopped, datastore built), else None."""
+    if not (run / "history.json").exists() or (method in KNN_METHODS and not (run / "datastore.pt").exists()):
+        return None
+    history = json.loads((run / "history.json").read_text(encoding="utf-8"))
+    return {"best_epoch": history["best_epoch"], "best_val": history["best_val"], "stopped": history["stopped"],
+            "epochs": len(history["epochs"]), "train_seconds": sum(e["seconds"] for e in history["epochs"])}

@@ -1,0 +1,15 @@
+"""Datasets on disk: the schema, shards read back as typed records, generation, splits, checks, replays, cards."""
+
+from bila_sim.data.card import write_card
+from bila_sim.data.generate import encode_episode, episode_rng, generate
+from bila_sim.data.replay import ReplayReport, replay, replay_frames
+from bila_sim.data.schema import DEPTH_SCALE, MANIFEST, SCHEMA_VERSION, SPLITS, depth_from_mm, depth_to_mm
+from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, InstanceRecord, ShardReader
+from bila_sim.data.splits import PARTS
+from bila_sim.data.validate import validate
+
+__all__ = [
+    "DEPTH_SCALE", "MANIFEST", "PARTS", "SCHEMA_VERSION", "SPLITS", "DatasetDir", "DatasetError", "EpisodeRecord",
+    "InstanceRecord", "ReplayReport", "ShardReader", "depth_from_mm", "depth_to_mm", "encode_episode",
+    "episode_rng", "generate", "replay", "replay_frames", "validate", "write_card",
+]

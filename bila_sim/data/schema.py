@@ -1,0 +1,64 @@
+"""The data contract: the names, dtypes and version of everything a shard stores.
+
+A shard holds the accepted episodes of a contiguous range of episode indices.
+Per-episode arrays are stacked along the first axis and chunked one episode per
+chunk (gzip level 1 with shuffle); variable-length tables (instances, events,
+outcomes, captions) are flat with per-episode ``offset`` arrays, so episode
+``k``'s rows are ``offset[k]:offset[k + 1]``. docs/schema.md documents every
+dataset and attribute. Readers and writers (`bila_sim.data.shards`) take every
+name and dtype from here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+FORMAT = "bila-episodes"
+DEPTH_SCALE = 1000.0
+"""Depth is stored as uint16 millimetres; 0 means no surface within 65.535 m."""
+
+IMAGES = {
+    "rgb": ("uint8", 3), "depth": ("uint16", 0), "segmentation": ("uint8", 0),
+    "target_rgb": ("uint8", 3), "target_depth": ("uint16", 0),
+    "placement_map": ("uint8", 0), "attention": ("uint8", 0),
+}
+"""Image datasets: dtype and channel count (0: single channel, shape (N, H, W))."""
+
+SCALARS = {
+    "index": "int64", "collision": "bool", "n_obstacles": "uint8", "steps": "int32",
+    "release_step": "int32", "first_hit_step": "int32", "placement_score": "float32",
+    "placement_surface": "uint8",
+}
+STRINGS = ("room", "destination", "target", "placement_mode", "model_xml", "sha256")
+FIXED = {
+    "placement": ("float64", (4,)), "placement_pixel": ("float32", (2,)),
+    "head_intrinsics": ("float32", (3, 3)), "head_extrinsics": ("float32", (4, 4)),
+    "target_intrinsics": ("float32", (3, 3)), "target_extrinsics": ("float32", (4, 4)),
+}
+TABLES = {
+    "instances": {"id": "uint8", "name": "str", "role": "str", "box": ("float32", (4,)),
+                  "pixels": "int32"},
+    "events": {"a": "uint8", "b": "uint8", "onset": "int32", "offset_step": "int32",
+               "peak_force": "float32", "location": ("float32", (3,))},
+    "outcomes": {"kind": "str", "subject": "int16", "object": "int16", "step": "int32",
+                 "cause": "int16"},
+    "captions": {"lang": "str", "text": "str", "stated": "vlen_int16"},
+}
+"""Flat tables: column name -> dtype (or (dtype, row shape)); plus an ``offset`` column."""
+
+MANIFEST = "manifest.json"
+SPLITS = "splits.json"
+
+
+def depth_to_mm(depth: np.ndarray) -> np.ndarray:
+    """Metric depth as stored: uint16 millimetres; 0 where nothing was hit or beyond 65.535 m."""
+    mm = np.where(np.isfinite(depth), np.round(depth * DEPTH_SCALE), 0.0)
+    return np.where(mm > 65535, 0, mm).astype(np.uint16)
+
+
+def depth_from_mm(mm: np.ndarray) -> np.ndarray:
+    """Stored depth back in metres (float32); inf where nothing was hit, as a live observation has it."""
+    metres = mm.astype(np.float32) / DEPTH_SCALE
+    metres[mm == 0] = np.inf
+    return metres

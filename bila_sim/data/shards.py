@@ -1,0 +1,437 @@
+"""Shards: HDF5 files of episodes, written atomically and read back as typed records.
+
+Shards are written to a temporary name and renamed when complete, so a shard
+file that exists is whole. Each episode carries a sha256 over its arrays, so a
+damaged file can be traced to the episode at fault. `ShardReader.record` and
+`DatasetDir.record` return an `EpisodeRecord`: the one decoding of a stored
+episode (depth in metres, outcome and event lists, instances, captions) that
+every reader uses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from bila_sim.data.schema import (
+    DEPTH_SCALE,
+    FIXED,
+    FORMAT,
+    IMAGES,
+    MANIFEST,
+    SCALARS,
+    SCHEMA_VERSION,
+    SPLITS,
+    STRINGS,
+    TABLES,
+    depth_from_mm,
+)
+from bila_sim.errors import BilaError
+from bila_sim.facts import ContactEvent, Outcome
+from bila_sim.language import Caption
+
+_STR = h5py.string_dtype("utf-8")
+_VLEN16 = h5py.vlen_dtype(np.int16)
+_VLEN64F = h5py.vlen_dtype(np.float64)
+
+
+class DatasetError(BilaError):
+    """A shard, manifest or split file that is missing, damaged or inconsistent."""
+
+
+def _dtype(spec):
+    if spec == "str":
+        return _STR
+    if spec == "vlen_int16":
+        return _VLEN16
+    return np.dtype(spec)
+
+
+@dataclass
+class EncodedEpisode:
+    """One episode as the arrays and rows a shard stores."""
+
+    images: dict[str, np.ndarray]
+    scalars: dict[str, object]
+    strings: dict[str, str]
+    fixed: dict[str, np.ndarray]
+    initial_qpos: np.ndarray
+    tables: dict[str, dict[str, list]]
+
+    def digest(self) -> str:
+        """sha256 over every field as stored (values cast to their schema dtypes first), so
+        the digest of an episode read back from a shard equals the one computed when writing."""
+        h = hashlib.sha256()
+
+        def add(name: str, data: bytes) -> None:
+            h.update(name.encode() + b"\0" + data)
+
+        for name, (dtype, _) in IMAGES.items():
+            add(name, np.ascontiguousarray(self.images[name], dtype).tobytes())
+        for name, dtype in SCALARS.items():
+            add(name, np.asarray(self.scalars[name], dtype).tobytes())
+        for name in STRINGS:
+            if name != "sha256":
+                add(name, self.strings[name].encode())
+        for name, (dtype, _) in FIXED.items():
+            add(name, np.ascontiguousarray(self.fixed[name], dtype).tobytes())
+        add("initial_qpos", np.ascontiguousarray(self.initial_qpos, np.float64).tobytes())
+        for table, columns in TABLES.items():
+            for name, spec in columns.items():
+                values = self.tables[table][name]
+                dtype = spec if isinstance(spec, str) else spec[0]
+                if dtype == "str":
+                    data = "\0".join(values).encode()
+                elif dtype == "vlen_int16":
+                    data = b"|".join(np.asarray(v, np.int16).tobytes() for v in values)
+                else:
+                    data = np.asarray(values, dtype).tobytes()
+                add(f"{table}/{name}", data)
+        return h.hexdigest()
+
+
+def write_shard(path: Path, episodes: list[EncodedEpisode], attrs: dict[str, object],
+                image_size: int) -> None:
+    """Write ``episodes`` to ``path`` atomically (temporary name, fsync, rename)."""
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    n = len(episodes)
+    try:
+        with h5py.File(tmp, "w", track_order=False) as f:
+            for key, value in attrs.items():
+                f.attrs[key] = value
+            for name, (dtype, channels) in IMAGES.items():
+                shape = (n, image_size, image_size) + ((channels,) if channels else ())
+                data = np.stack([e.images[name] for e in episodes]) if n else np.zeros(shape, dtype)
+                f.create_dataset(name, data=data.astype(dtype, copy=False),
+                                 chunks=(1, *shape[1:]) if n else None, compression="gzip",
+                                 compression_opts=1, shuffle=True, track_times=False)
+            for name, dtype in SCALARS.items():
+                f.create_dataset(name, data=np.array([e.scalars[name] for e in episodes], dtype),
+                                 track_times=False)
+            for name in STRINGS:
+                f.create_dataset(name, data=[e.strings[name] for e in episodes], dtype=_STR,
+                                 track_times=False)
+            for name, (dtype, shape) in FIXED.items():
+                data = np.array([e.fixed[name] for e in episodes], dtype).reshape(n, *shape)
+                f.create_dataset(name, data=data, track_times=False)
+            qpos = f.create_dataset("initial_qpos", (n,), dtype=_VLEN64F, track_times=False)
+            for i, e in enumerate(episodes):
+                qpos[i] = e.initial_qpos
+            for table, columns in TABLES.items():
+                _write_table(f.create_group(table, track_order=False), columns,
+                             [e.tables[table] for e in episodes])
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _write_table(group: h5py.Group, columns: dict, per_episode: list[dict[str, list]]) -> None:
+    counts = [len(next(iter(rows.values()))) if rows else 0 for rows in per_episode]
+    group.create_dataset("offset", data=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                         track_times=False)
+    for name, spec in columns.items():
+        dtype, shape = (spec, ()) if isinstance(spec, str) else spec
+        values = [v for rows in per_episode for v in rows[name]]
+        if dtype == "vlen_int16":
+            ds = group.create_dataset(name, (len(values),), dtype=_VLEN16, track_times=False)
+            for i, v in enumerate(values):
+                ds[i] = np.asarray(v, np.int16)
+        elif dtype == "str":
+            group.create_dataset(name, data=values, dtype=_STR, track_times=False)
+        else:
+            data = np.array(values, dtype).reshape(len(values), *shape)
+            group.create_dataset(name, data=data, track_times=False)
+
+
+@dataclass(frozen=True)
+class InstanceRecord:
+    """One labelled instance of a stored scene (its id is its segmentation label)."""
+
+    id: int
+    name: str
+    role: str
+    box: tuple[float, float, float, float] | None
+    """Pixel box (x1, y1, x2, y2; x2, y2 exclusive) in the head camera; None when not visible."""
+    pixels: int
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeRecord:
+    """One stored episode, decoded once, the same way for every reader.
+
+    Images are as stored except depth, which is in metres (float32, inf where
+    nothing was hit) like a live `bila_sim.Observation`; the policy's attention
+    is in [0, 1]. Tables become `InstanceRecord`, `ContactEvent`, `Outcome` and
+    `Caption` lists.
+    """
+
+    index: int
+    room: str
+    destination: str
+    target: str
+    collision: bool
+    rgb: np.ndarray
+    depth: np.ndarray
+    segmentation: np.ndarray
+    target_rgb: np.ndarray
+    target_depth: np.ndarray
+    placement_map: np.ndarray
+    attention: np.ndarray
+    placement: np.ndarray
+    """(x, y, z, yaw) of the planned placement, world frame."""
+    placement_pixel: np.ndarray
+    placement_score: float
+    placement_surface: int
+    placement_mode: str
+    head_intrinsics: np.ndarray
+    head_extrinsics: np.ndarray
+    target_intrinsics: np.ndarray
+    target_extrinsics: np.ndarray
+    n_obstacles: int
+    steps: int
+    release_step: int
+    first_hit_step: int
+    instances: tuple[InstanceRecord, ...]
+    events: tuple[ContactEvent, ...]
+    outcomes: tuple[Outcome, ...]
+    captions: tuple[Caption, ...]
+    model_xml: str
+    initial_qpos: np.ndarray
+
+    @property
+    def names(self) -> dict[int, str]:
+        """Catalogue name of every instance id (hand and forearm as "hand" and "forearm")."""
+        return {i.id: i.name for i in self.instances}
+
+    @property
+    def obstacles(self) -> list[InstanceRecord]:
+        return [i for i in self.instances if i.role == "obstacle"]
+
+    def texts(self, lang: str) -> list[str]:
+        """The reference captions in ``lang``, in stored order."""
+        return [c.text for c in self.captions if c.lang == lang]
+
+
+def _instances(inst: dict[str, list]) -> tuple[InstanceRecord, ...]:
+    return tuple(
+        InstanceRecord(int(i), n, r, tuple(float(x) for x in b) if np.all(np.isfinite(b)) else None, int(px))
+        for i, n, r, b, px in zip(inst["id"], inst["name"], inst["role"], inst["box"], inst["pixels"], strict=True))
+
+
+def _outcomes(oc: dict[str, list]) -> tuple[Outcome, ...]:
+    return tuple(Outcome(k, int(s), int(o), int(st), int(c))
+                 for k, s, o, st, c in zip(oc["kind"], oc["subject"], oc["object"], oc["step"], oc["cause"],
+                                           strict=True))
+
+
+def _record(e: dict) -> EpisodeRecord:
+    ev, caps = e["events"], e["captions"]
+    instances = _instances(e["instances"])
+    events = tuple(ContactEvent(int(a), int(b), int(on), int(off), float(f), tuple(float(x) for x in loc))
+                   for a, b, on, off, f, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
+                                                    ev["peak_force"], ev["location"], strict=True))
+    outcomes = _outcomes(e["outcomes"])
+    captions = tuple(Caption(lg, text, tuple(stated))
+                     for lg, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
+    return EpisodeRecord(
+        index=e["index"], room=e["room"], destination=e["destination"], target=e["target"],
+        collision=bool(e["collision"]), rgb=e["rgb"], depth=depth_from_mm(e["depth"]),
+        segmentation=e["segmentation"], target_rgb=e["target_rgb"], target_depth=depth_from_mm(e["target_depth"]),
+        placement_map=e["placement_map"], attention=e["attention"].astype(np.float32) / 255.0,
+        placement=e["placement"], placement_pixel=e["placement_pixel"], placement_score=e["placement_score"],
+        placement_surface=e["placement_surface"], placement_mode=e["placement_mode"],
+        head_intrinsics=e["head_intrinsics"], head_extrinsics=e["head_extrinsics"],
+        target_intrinsics=e["target_intrinsics"], target_extrinsics=e["target_extrinsics"],
+        n_obstacles=e["n_obstacles"], steps=e["steps"], release_step=e["release_step"],
+        first_hit_step=e["first_hit_step"], instances=instances, events=events, outcomes=outcomes,
+        captions=captions, model_xml=e["model_xml"], initial_qpos=e["initial_qpos"])
+
+
+class ShardReader:
+    """Read access to one shard; episodes are addressed by their row in the shard.
+
+    Use as a context manager, or call `close`. Opening a file that is not a
+    complete shard of this schema raises `DatasetError` naming the file.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self.file = h5py.File(self.path, "r")
+        except (OSError, ValueError) as error:
+            raise DatasetError(f"{self.path.name}: not a readable HDF5 shard ({error}); it is truncated "
+                               "or damaged: delete it and run `bila-sim generate` again to rebuild it") from None
+        if self.file.attrs.get("format") != FORMAT:
+            self.close()
+            raise DatasetError(f"{self.path.name}: not a bila episode shard")
+        version = int(self.file.attrs.get("schema_version", -1))
+        if version != SCHEMA_VERSION:
+            self.close()
+            raise DatasetError(f"{self.path.name}: schema version {version}, this bila reads "
+                               f"{SCHEMA_VERSION}; regenerate the dataset or install the matching bila")
+
+    def __enter__(self) -> ShardReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __len__(self) -> int:
+        return int(self.file["index"].shape[0])
+
+    @property
+    def attrs(self) -> dict:
+        return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in self.file.attrs.items()}
+
+    def column(self, name: str) -> np.ndarray:
+        """A whole per-episode column (scalars, strings decoded, or fixed arrays)."""
+        data = self.file[name][()]
+        if name in STRINGS:
+            return np.array([s.decode() if isinstance(s, bytes) else s for s in data], dtype=object)
+        return data
+
+    def table(self, table: str, row: int) -> dict[str, list]:
+        """Rows of ``table`` belonging to the episode at ``row``."""
+        group = self.file[table]
+        lo, hi = (int(x) for x in group["offset"][row:row + 2])
+        out = {}
+        for name, spec in TABLES[table].items():
+            values = group[name][lo:hi]
+            if spec == "str":
+                out[name] = [v.decode() if isinstance(v, bytes) else v for v in values]
+            elif spec == "vlen_int16":
+                out[name] = [tuple(int(x) for x in v) for v in values]
+            else:
+                out[name] = values.tolist()
+        return out
+
+    def record(self, row: int) -> EpisodeRecord:
+        """The episode at ``row``, decoded (see `EpisodeRecord`)."""
+        return _record(self._fields(row))
+
+    def outcomes(self, row: int) -> tuple[Outcome, ...]:
+        """The outcomes of the episode at ``row`` alone (no images read: fast over a whole split)."""
+        return _outcomes(self.table("outcomes", row))
+
+    def instances(self, row: int) -> tuple[InstanceRecord, ...]:
+        """The instances of the episode at ``row`` alone (no images read)."""
+        return _instances(self.table("instances", row))
+
+    def _fields(self, row: int) -> dict:
+        """Every field of the episode at ``row`` as stored (images as arrays, tables as column lists)."""
+        if not 0 <= row < len(self):
+            raise DatasetError(f"{self.path.name}: no episode row {row} (it has {len(self)})")
+        out: dict = {name: self.file[name][row] for name in (*IMAGES, *FIXED)}
+        for name in SCALARS:
+            out[name] = self.file[name][row].item()
+        for name in STRINGS:
+            value = self.file[name][row]
+            out[name] = value.decode() if isinstance(value, bytes) else value
+        out["initial_qpos"] = np.asarray(self.file["initial_qpos"][row])
+        for table in TABLES:
+            out[table] = self.table(table, row)
+        return out
+
+    def encoded(self, row: int) -> EncodedEpisode:
+        """The episode at ``row`` in the form it was written (to recompute its digest)."""
+        e = self._fields(row)
+        return EncodedEpisode(
+            images={name: e[name] for name in IMAGES}, scalars={name: e[name] for name in SCALARS},
+            strings={name: e[name] for name in STRINGS}, fixed={name: e[name] for name in FIXED},
+            initial_qpos=e["initial_qpos"], tables={t: e[t] for t in TABLES})
+
+
+def check_schema(reader: ShardReader) -> None:
+    """Raise `DatasetError` naming the first missing or malformed field of a shard."""
+    f, n = reader.file, len(reader)
+    expected = {**{k: np.dtype(v[0]) for k, v in IMAGES.items()}, **{k: np.dtype(v) for k, v in SCALARS.items()},
+                **{k: np.dtype(v[0]) for k, v in FIXED.items()}}
+    for name, dtype in expected.items():
+        if name not in f:
+            raise DatasetError(f"{reader.path.name}: missing field {name!r}")
+        if f[name].dtype != dtype or f[name].shape[0] != n:
+            raise DatasetError(f"{reader.path.name}: field {name!r} is {f[name].dtype}{f[name].shape}, "
+                               f"expected {dtype} with {n} rows")
+    for name in (*STRINGS, "initial_qpos"):
+        if name not in f or f[name].shape != (n,):
+            raise DatasetError(f"{reader.path.name}: missing or malformed field {name!r}")
+    for table, columns in TABLES.items():
+        for name in ("offset", *columns):
+            if f"{table}/{name}" not in f:
+                raise DatasetError(f"{reader.path.name}: missing field {table}/{name}")
+        if f[f"{table}/offset"].shape != (n + 1,):
+            raise DatasetError(f"{reader.path.name}: {table}/offset has {f[f'{table}/offset'].shape[0]} "
+                               f"entries, expected {n + 1}")
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class DatasetDir:
+    """A generated dataset folder: its manifest, splits and shards, episodes by index."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        manifest = self.path / MANIFEST
+        if not self.path.is_dir():
+            raise DatasetError(f"{self.path} is not a folder; give the folder `bila-sim generate --out` wrote")
+        try:
+            self.manifest = json.loads(manifest.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise DatasetError(f"{self.path} has no {MANIFEST}: run `bila-sim generate --out {self.path}` "
+                               "(again, if it was interrupted) to finish it") from None
+        except (OSError, json.JSONDecodeError) as error:
+            raise DatasetError(f"{manifest} is unreadable ({error}); re-run the generate command") from None
+        if self.manifest.get("format") != FORMAT or self.manifest.get("schema_version") != SCHEMA_VERSION:
+            raise DatasetError(f"{manifest}: schema version {self.manifest.get('schema_version')}, this bila "
+                               f"reads {SCHEMA_VERSION}; regenerate the dataset or install the matching bila")
+
+    @property
+    def seed(self) -> int:
+        return int(self.manifest["seed"])
+
+    def splits(self) -> dict[str, dict[str, list[int]]]:
+        try:
+            return json.loads((self.path / SPLITS).read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as error:
+            raise DatasetError(f"{self.path / SPLITS} is missing or unreadable ({error}); "
+                               "re-run the generate command to rewrite it") from None
+
+    def locate(self, index: int) -> tuple[Path, int]:
+        """The shard and row of episode ``index``; a clear error if it does not exist."""
+        for shard in self.manifest["shards"]:
+            first, attempts = shard["first_index"], shard["attempts"]
+            if first <= index < first + attempts:
+                path = self.path / shard["file"]
+                with ShardReader(path) as reader:
+                    rows = np.flatnonzero(reader.column("index") == index)
+                    if len(rows):
+                        return path, int(rows[0])
+                    rejected = {r["index"]: r["reason"] for r in json.loads(reader.attrs["rejected"])}
+                raise DatasetError(f"episode {index} was rejected during generation "
+                                   f"({rejected.get(index, 'unknown reason')}); pick another episode")
+        last = max((s["first_index"] + s["attempts"] for s in self.manifest["shards"]), default=0)
+        raise DatasetError(f"episode {index} is out of range: this dataset has episodes 0 to {last - 1}")
+
+    def record(self, index: int) -> EpisodeRecord:
+        """Stored episode ``index``, decoded (see `EpisodeRecord`)."""
+        path, row = self.locate(index)
+        with ShardReader(path) as reader:
+            return reader.record(row)

@@ -1,0 +1,271 @@
+"""One episode: observe, plan, place, watch what happens, describe it.
+
+Order of events (everything random comes from the episode's generator):
+
+1. sample and settle a scene; take the *before* observations (destination
+   RGB-D, segmentation and instance boxes from the head camera; target RGB-D);
+2. compute the attention map and plan the placement (`bila_sim.episode.policy`);
+3. bring the hand to the pre-placement pose: above the placement, clear of
+   every obstacle on that surface (from the front for shelves). The travel
+   there is collision-free by construction, so it is not simulated;
+4. move in along the approach direction; on the first contact of the target,
+   hand or forearm with anything, or at the release height, stop and open the
+   grasp; retract the hand; let the scene settle;
+5. merge contacts into events, derive outcomes, write captions.
+
+A physics glitch (NaN, exploding velocities, deep penetration at the start)
+rejects the episode with a reason instead of producing garbage.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from bila_sim.episode.events import PUSH_DISTANCE, BodyState, ContactRecorder, derive_outcomes, instance_pairs
+from bila_sim.episode.policy import AttentionProvider, GeometricAttention, PlacementPolicy, Plan
+from bila_sim.errors import ConfigError
+from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, is_collision
+from bila_sim.language import grammar as captioning
+from bila_sim.world import physics
+from bila_sim.world.scene import Observation, Scene, SceneOptions, instance_boxes, sample_scene
+
+MAX_SPEED = 15.0
+"""Any body faster than this (m/s) means the solver exploded: nothing that falls off
+a piece of furniture comes near it (a 1 m fall ends at 4.4 m/s)."""
+
+MAX_SPIN = 300.0
+"""Any joint velocity above this (rad/s) means the solver exploded: a tennis ball
+rolling at 5 m/s spins at 150 rad/s."""
+
+MAX_START_PENETRATION = 0.005
+"""Deeper overlap (m) than this when the hand arrives means a broken start."""
+
+
+@dataclass(frozen=True)
+class MotionOptions:
+    """How the hand moves in and out (speeds in m/s, distances in m, times in s).
+
+    The hand moves along the approach direction to the release pose (the target's
+    bottom ``release_height`` above the surface), then back by ``retract_distance``;
+    the scene then settles for ``settle_seconds``."""
+
+    approach_speed: float = 0.4
+    clearance: float = 0.03
+    release_height: float = 0.01
+    retract_distance: float = 0.08
+    retract_speed: float = 0.4
+    settle_seconds: float = 0.7
+    max_approach_seconds: float = 2.0
+    release_on_contact: bool = True
+    """Open the grasp at the target's first contact (default), or only at the release
+    pose, driving the target through whatever is in the way."""
+
+    def __post_init__(self) -> None:
+        for name in ("approach_speed", "retract_speed"):
+            if not 0.01 <= getattr(self, name) <= 2.0:
+                raise ConfigError(f"motion.{name}={getattr(self, name)} must be in [0.01, 2] m/s")
+        for name in ("clearance", "release_height", "retract_distance"):
+            if not 0.0 <= getattr(self, name) <= 0.5:
+                raise ConfigError(f"motion.{name}={getattr(self, name)} must be in [0, 0.5] m")
+        for name in ("settle_seconds", "max_approach_seconds"):
+            if not 0.0 < getattr(self, name) <= 10.0:
+                raise ConfigError(f"motion.{name}={getattr(self, name)} must be in (0, 10] s")
+
+
+@dataclass
+class Episode:
+    """Everything one episode produced (what a shard stores, before encoding)."""
+
+    index: int
+    scene: Scene
+    observation: Observation
+    attention: np.ndarray
+    plan: Plan
+    boxes: dict[int, tuple[float, float, float, float]]
+    events: list[ContactEvent]
+    outcomes: list[Outcome]
+    captions: list[captioning.Caption]
+    collision: bool
+    first_hit_step: int
+    steps: int
+    release_step: int
+    initial_qpos: np.ndarray = field(repr=False)
+
+
+class EpisodeRejected(Exception):
+    """The episode's physics went wrong; ``reason`` is a short tag for the summary."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+def run_episode(index: int, rng: np.random.Generator, scene_options: SceneOptions,
+                policy: PlacementPolicy, motion: MotionOptions,
+                attention: AttentionProvider | None = None, n_captions: int = 5) -> Episode:
+    """Run episode ``index``; raises `EpisodeRejected` or `SceneSamplingError` when it cannot."""
+    provider = attention or GeometricAttention()
+    scene = sample_scene(rng, scene_options)
+    try:
+        obs = scene.observe()
+        attention_map = np.clip(provider(scene, obs), 0.0, 1.0).astype(np.float32)
+        plan = policy.plan(scene, obs, attention_map, rng)
+        result = act(scene, plan, motion)
+        names = {i.id: i.name for i in scene.instances}
+        texts = captioning.describe(result.outcomes, names, scene.destination.name, rng, n_captions)
+        return Episode(index, scene, obs, attention_map, plan, instance_boxes(obs.segmentation),
+                       result.events, result.outcomes, texts, is_collision(result.outcomes),
+                       result.first_hit_step, result.steps, result.release_step,
+                       scene.settled_qpos.copy())
+    finally:
+        scene.close()
+
+
+@dataclass
+class ActionResult:
+    """What executing a plan produced."""
+
+    events: list[ContactEvent]
+    outcomes: list[Outcome]
+    first_hit_step: int
+    steps: int
+    release_step: int
+
+
+def approach_path(scene: Scene, plan: Plan, motion: MotionOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end of the target origin's straight approach (in the settled scene).
+
+    From above: from clear of every obstacle on the surface straight down to the
+    release height. From the front (shelves): from in front of the board,
+    ``release_height`` above it, straight in to the placement.
+    """
+    surface = scene.surfaces[plan.surface]
+    if scene.destination.approach == "front":
+        front = surface.center[1] - surface.half[1]
+        z = surface.center[2] + motion.release_height
+        start = np.array([plan.position[0], front - scene.target.size[1] / 2 - motion.clearance, z])
+        return start, np.array([plan.position[0], plan.position[1], z])
+    obstacles = [i for i in scene.instances if i.role == "obstacle"]
+    tops = [scene.settled_qpos_of(i.body)[2] + o.size[2] for i, o in zip(obstacles, scene.obstacles, strict=True)
+            if scene.placements[i.id - FIRST_OBSTACLE_ID].surface == plan.surface]
+    height = max([surface.center[2] + 0.05, *[t + motion.clearance for t in tops]])
+    return (np.array([plan.position[0], plan.position[1], height]),
+            plan.position + np.array([0.0, 0.0, motion.release_height]))
+
+
+def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int], None] | None = None,
+        path: tuple[np.ndarray, np.ndarray] | None = None) -> ActionResult:
+    """Execute ``plan`` in ``scene`` from its settled state and record what happens.
+
+    ``observer(step)`` is called after every physics step (to render frames);
+    ``path`` (start, end of the target's straight approach) replaces the one
+    the plan implies, for constructed experiments.
+    """
+    m, d = scene.model, scene.data
+    scene.reset()
+    start, end = path if path is not None else approach_path(scene, plan, motion)
+    direction = (end - start) / np.linalg.norm(end - start)
+    hand_start, hand_q = scene.grasp.hand_for_target(start, plan.yaw)
+    _teleport(scene, hand_start, hand_q)
+    if d.ncon and np.min(d.contact.dist[: d.ncon]) < -MAX_START_PENETRATION:
+        raise EpisodeRejected("start_penetration", "the hand arrived inside something")
+    recorder = ContactRecorder(scene.geom_instance)
+    dt = m.opt.timestep
+    states = _start_states(scene)
+    moved_step: dict[int, int] = {}
+    travel = float(np.dot(end - start, direction))
+    approach = int(np.ceil(min(travel / motion.approach_speed, motion.max_approach_seconds) / dt))
+    retract = int(np.ceil(motion.retract_distance / motion.retract_speed / dt))
+    settle = int(np.ceil(motion.settle_seconds / dt))
+    release_step = -1
+    # The arm executes its plan blindly (that is why it must predict): the hand
+    # moves on to the release pose whatever it meets; the grasp opens on the
+    # target's first contact, or at the release pose; then the hand retracts.
+    for step in range(approach + retract + settle):
+        if step <= approach:
+            hand = hand_start + min(step * dt * motion.approach_speed, travel) * direction
+        elif step <= approach + retract:
+            hand = hand_start + (travel - (step - approach) * dt * motion.retract_speed) * direction
+        scene.move_hand(hand)
+        mujoco.mj_step(m, d)
+        touching = recorder.record(step, d)
+        if release_step < 0 and (step >= approach or (touching and motion.release_on_contact)):
+            release_step = step
+            d.eq_active[m.equality("grasp").id] = 0
+            # The target's own outcomes are measured from where it was let go.
+            states[TARGET_ID] = ("target", d.body("target").xpos.copy(), _up(d, "target"),
+                                 float(plan.position[2]), scene.target.rolls)
+        if step % 10 == 0:
+            _check_glitch(d)
+            _track_moves(scene, states, step, moved_step)
+        if observer is not None:
+            observer(step)
+    _check_glitch(d)
+    events = recorder.events()
+    lo, hi, _ = instance_pairs(d, scene.geom_instance)
+    contacts = set(zip(lo.tolist(), hi.tolist(), strict=True))
+    outcomes = derive_outcomes(events, _end_states(scene, states), contacts, moved_step)
+    first_hit = next((o.step for o in outcomes if o.kind == "hit"), -1)
+    return ActionResult(events, outcomes, first_hit, step + 1, release_step)
+
+
+def _teleport(scene: Scene, hand_pos: np.ndarray, hand_q: np.ndarray) -> None:
+    """Put the hand, and the target in its grasp, at a pose (the collision-free travel)."""
+    d = scene.data
+    scene.move_hand(hand_pos, hand_q)
+    target_pos, target_q = scene.grasp.target_world(hand_pos, hand_q)
+    adr = scene.model.jnt_qposadr[scene.model.joint("target/free").id]
+    d.qpos[adr:adr + 3] = target_pos
+    d.qpos[adr + 3:adr + 7] = target_q
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(scene.model, d)
+
+
+def _check_glitch(d: mujoco.MjData) -> None:
+    if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+        raise EpisodeRejected("nan", "the state became NaN")
+    if np.abs(d.qvel).max(initial=0.0) > MAX_SPIN or np.abs(d.cvel[:, 3:]).max(initial=0.0) > MAX_SPEED:
+        raise EpisodeRejected("exploded", "a body moved faster than physically plausible")
+    if warnings := physics.collision_warnings(d):
+        raise EpisodeRejected("warning", ", ".join(warnings))
+
+
+def _up(d: mujoco.MjData, body: str) -> np.ndarray:
+    return d.body(body).xmat.reshape(3, 3)[:, 2].copy()
+
+
+def _start_states(scene: Scene) -> dict[int, tuple[str, np.ndarray, np.ndarray, float, bool]]:
+    """Start pose of every obstacle and the target (the target's is taken at release)."""
+    d = scene.data
+    out = {}
+    for inst in scene.instances:
+        if inst.role not in ("obstacle", "target"):
+            continue
+        if inst.role == "obstacle":
+            place = scene.placements[inst.id - FIRST_OBSTACLE_ID]
+            z = scene.surfaces[place.surface].center[2]
+            rolls = scene.obstacles[inst.id - FIRST_OBSTACLE_ID].rolls
+        else:
+            z, rolls = np.nan, scene.target.rolls
+        out[inst.id] = (inst.body, d.body(inst.body).xpos.copy(), _up(d, inst.body), float(z), rolls)
+    return out
+
+
+def _track_moves(scene: Scene, states, step: int, moved_step: dict[int, int]) -> None:
+    d = scene.data
+    for inst_id, (body, start, _, _, _) in states.items():
+        if inst_id not in moved_step and inst_id != TARGET_ID:
+            if np.linalg.norm(d.body(body).xpos[:2] - start[:2]) > PUSH_DISTANCE:
+                moved_step[inst_id] = step
+
+
+def _end_states(scene: Scene, states) -> dict[int, BodyState]:
+    d = scene.data
+    out = {}
+    for inst_id, (body, start, up, z, rolls) in states.items():
+        out[inst_id] = BodyState(inst_id, start, up, d.body(body).xpos.copy(), _up(d, body), z, rolls)
+    return out
