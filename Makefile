@@ -38,8 +38,10 @@ setup: $(STAMP)
 test: $(STAMP)
 	$(BIN)/pytest -q
 
+# Style (ruff) and the layering contracts (import-linter, [tool.importlinter] in pyproject.toml).
 lint: $(STAMP)
 	$(BIN)/ruff check bila_sim bila_model tests benchmarks tools
+	$(BIN)/lint-imports
 
 assets: $(STAMP)
 	$(BIN)/bila-sim assets
@@ -75,10 +77,10 @@ train: $(STAMP)
 
 # The paper's Table 1 on our data: 5 methods x 5 seeds (SEEDS="0 1 2" for fewer), the NNCM's and the
 # decoding's options chosen on val, paired tests on test; writes results/. Resumable: re-run it.
-SEEDS ?= 0 1 2 3 4
-JOBS ?= 2
+# SEEDS and JOBS default to bila-model table's own defaults (TableSpec).
 table: train
-	$(BIN)/bila-model table --data $(DATA) --cam $(RUNS)/cam --runs $(RUNS) --out results --seeds $(SEEDS) --jobs $(JOBS)
+	$(BIN)/bila-model table --data $(DATA) --cam $(RUNS)/cam --runs $(RUNS) --out results \
+		$(if $(SEEDS),--seeds $(SEEDS)) $(if $(JOBS),--jobs $(JOBS))
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

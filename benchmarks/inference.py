@@ -18,11 +18,10 @@ import time
 
 import numpy as np
 
-from bila_model.data import load_arrays
+from bila_model.data import caption_data, load_arrays
+from bila_model.evaluate import predict
 from bila_model.models.decode import DecodeOptions
 from bila_model.models.knn import Datastore
-from bila_model.data import caption_data
-from bila_model.evaluate import predict
 from bila_model.runs import load_cam, load_captioner
 from bila_sim.data.shards import DatasetDir
 

@@ -70,6 +70,11 @@ def _table(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from bila_model.experiments.table import TableSpec
+    from bila_model.models import METHODS
+    from bila_model.train import TrainOptions
+    from bila_sim.language import LANGS
+
     parser = argparse.ArgumentParser(prog="bila-model", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("train", help="train the collision attention model or a captioner")
@@ -77,11 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="dataset folder written by bila-sim generate")
     p.add_argument("--out", required=True, help="run folder (re-run the same command to resume)")
     p.add_argument("--cam", help="captioner only: the trained CAM run folder")
-    p.add_argument("--method", default="nnfcm",
-                   help="captioner only: nnfcm, nnfcm-no-nncm, nnfcm-no-cam, rfcm or sat")
-    p.add_argument("--lang", default="en", choices=("en", "ja"), help="captioner only: caption language")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--method", default=METHODS[0], choices=METHODS, help="captioner only: which captioner")
+    p.add_argument("--lang", default=LANGS[0], choices=LANGS, help="captioner only: caption language")
+    p.add_argument("--seed", type=int, default=TrainOptions.seed)
+    p.add_argument("--epochs", type=int, default=TrainOptions.epochs,
+                   help="most epochs (early stopping may end sooner)")
     p.add_argument("--limit", type=int, help="use only the first N episodes of each split (quick runs)")
     p.set_defaults(func=_train)
     p = sub.add_parser("evaluate", help="decode a split and score it")
@@ -98,9 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cam", required=True, help="the trained CAM run folder")
     p.add_argument("--runs", default="runs", help="folder of the captioner runs (METHOD-seedS; reused if done)")
     p.add_argument("--out", default="results", help="folder for table1.md/json, sweep.json, figures")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    p.add_argument("--epochs", type=int, default=30)
-    p.add_argument("--jobs", type=int, default=2, help="runs trained at once, one thread each")
+    p.add_argument("--seeds", type=int, nargs="+", default=list(TableSpec.seeds))
+    p.add_argument("--epochs", type=int, default=TableSpec.epochs)
+    p.add_argument("--jobs", type=int, default=TableSpec.jobs, help="runs trained at once, one thread each")
     p.set_defaults(func=_table)
     p = sub.add_parser("caption", help="caption one stored episode: sentence, p(collision), attention overlay")
     p.add_argument("--run", required=True, help="captioner run folder")

@@ -68,11 +68,13 @@ Batch = dict[str, torch.Tensor]
 
 @dataclass(frozen=True)
 class TrainOptions:
-    epochs: int = 30
+    """How any model is trained (the paper's settings; stored in every run's config)."""
+
+    epochs: int = 30  # most epochs; early stopping may end training sooner
     batch_size: int = 16
-    lr: float = 1e-4
-    gl_alpha: float = 5.0
-    seed: int = 0
+    lr: float = 1e-4  # Adam's learning rate (betas 0.9, 0.999)
+    gl_alpha: float = 5.0  # stop once Prechelt's generalization loss exceeds this (percent)
+    seed: int = 0  # seeds torch and the batch order
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.gl_alpha <= 0:
@@ -230,7 +232,7 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
     model_config = model.config
     config = {"kind": "captioner", "method": method, "lang": lang, "data": str(Path(data_dir).resolve()),
               "cam_run": str(Path(cam_run).resolve()), "model": model_config.to_dict(), "train": asdict(options),
-              "limit": limit, "decode": asdict(DecodeOptions(lam=0.25 if method in KNN_METHODS else 0.0))}
+              "limit": limit, "decode": asdict(DecodeOptions() if method in KNN_METHODS else DecodeOptions(lam=0.0))}
     write_config(run, config)
     finished = finished_run(run, method)
     if finished is not None:

@@ -47,6 +47,7 @@ from bila_model.models import KNN_METHODS, METHODS, encode_batch
 from bila_model.models.decode import DecodeOptions
 from bila_model.runs import finished_run, load_captioner
 from bila_model.train import TrainOptions, train_captioner
+from bila_sim import ConfigError
 
 LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-cam": "NNFCM w/o CAM",
           "rfcm": "RFCM", "sat": "SAT"}
@@ -65,19 +66,21 @@ BOOTSTRAP = 10_000
 
 @dataclass(frozen=True)
 class TableSpec:
-    data: str
-    cam: str
-    runs: str
-    out: str
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    epochs: int = 30
-    jobs: int = 2
+    """What `make_table` computes and where (the ``bila-model table`` options)."""
+
+    data: str  # dataset folder
+    cam: str  # the trained CAM run every captioner reads
+    runs: str  # folder of the captioner runs, METHOD-seedS (reused when finished)
+    out: str  # folder for table1.md / table1.json, the sweep, the diagnosis and the figures
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)  # one run per method and seed
+    epochs: int = TrainOptions.epochs  # most epochs per run
+    jobs: int = 2  # runs trained at once, one thread each
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise ValueError(f"--seeds must be distinct, got {self.seeds}")
+            raise ConfigError(f"--seeds must be distinct, got {self.seeds}")
         if self.jobs < 1 or self.epochs < 1:
-            raise ValueError("--jobs and --epochs must be positive")
+            raise ConfigError("--jobs and --epochs must be positive")
 
     def run(self, method: str, seed: int) -> Path:
         return Path(self.runs) / f"{TRAINED_AS.get(method, method)}-seed{seed}"

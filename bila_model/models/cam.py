@@ -27,9 +27,11 @@ from torch.nn import functional as F
 
 @dataclass(frozen=True)
 class CamConfig:
-    channels: int = 64
-    target_dim: int = 64
-    dropout: float = 0.1
+    """The collision attention model's size (stored in a CAM run's config)."""
+
+    channels: int = 64  # channels of the destination feature map the captioners read (C of C x 14 x 14)
+    target_dim: int = 64  # size of the target close-up's pooled feature vector
+    dropout: float = 0.1  # dropout before the collision heads
 
     def to_dict(self) -> dict:
         return asdict(self)

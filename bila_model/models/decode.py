@@ -17,19 +17,23 @@ from torch.nn import functional as F
 from bila_model.data import BOS, EOS, PAD
 from bila_model.models.knn import Datastore
 from bila_model.models.nnfcm import CaptionModel, Encoded
+from bila_sim import ConfigError
 
 
 @dataclass(frozen=True)
 class DecodeOptions:
-    beam: int = 1
-    max_len: int = 48
-    k: int = 64
-    temperature: float = 10.0
-    lam: float = 0.25
+    """How a captioner turns encoder outputs into a sentence (stored in a run's config, overridable)."""
+
+    beam: int = 1  # beam width; 1 is greedy decoding
+    max_len: int = 48  # longest sentence generated, in tokens
+    k: int = 64  # neighbours retrieved per step from the datastore (the paper's N_knn)
+    temperature: float = 10.0  # T of p_knn = softmax(-d / T) over the neighbours' distances
+    lam: float = 0.25  # lambda_knn, the weight of p_knn in the mix (the paper's); 0 turns kNN off
 
     def __post_init__(self) -> None:
         if self.beam < 1 or self.max_len < 2 or self.k < 1 or self.temperature <= 0 or not 0 <= self.lam <= 1:
-            raise ValueError(f"bad decoding options {self}")
+            raise ConfigError(f"bad decoding options {self}: beam, max_len (>= 2), k and temperature must be "
+                              "positive and lam in [0, 1]")
 
 
 def next_log_probs(model: CaptionModel, enc: Encoded, tokens: torch.Tensor, options: DecodeOptions,

@@ -46,18 +46,20 @@ IMAGE_GRID = 7
 
 @dataclass(frozen=True)
 class CaptionerConfig:
-    vocab_size: int
-    feature_channels: int = 64
-    d_model: int = 128
-    heads: int = 4
-    ff: int = 256
-    n_encoder: int = 2
-    n_decoder: int = 2
-    max_len: int = 64
+    """A captioner's architecture and loss weights (stored in a captioner run's config)."""
+
+    vocab_size: int  # tokens of the training split's vocabulary, specials included
+    feature_channels: int = 64  # channels of the frozen CAM's feature maps (`CamConfig.channels`)
+    d_model: int = 128  # width of every token and of the kNN keys
+    heads: int = 4  # attention heads per layer
+    ff: int = 256  # hidden size of each feed-forward block
+    n_encoder: int = 2  # CAIE layers (the paper's N_I)
+    n_decoder: int = 2  # CAMD layers (the paper's N_d)
+    max_len: int = 64  # positions of the text embedding (longest caption, with <bos> / <eos>)
     dropout: float = 0.1
-    use_cam: bool = True
-    lambda_ce: float = 0.9
-    lambda_nce: float = 5.0
+    use_cam: bool = True  # False: the "w/o CAM" ablation, the attention map channel is zeroed
+    lambda_ce: float = 0.9  # weight of the cross-entropy in the loss (the paper's)
+    lambda_nce: float = 5.0  # weight of the symmetric InfoNCE in the loss (the paper's)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -14,12 +14,10 @@ timestamps, every table sorted), so a card can be committed and diffed.
 from __future__ import annotations
 
 import json
-import re
 import statistics
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import cv2

@@ -21,6 +21,7 @@ import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import h5py
@@ -28,7 +29,6 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from bila_sim import __version__
 from bila_sim.config import GeneratorConfig
 from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS, depth_to_mm
 from bila_sim.data.shards import DatasetError, EncodedEpisode, ShardReader, sha256_file, write_shard
@@ -102,7 +102,11 @@ def provenance() -> dict[str, str]:
                              cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         rev = "unknown"
-    return {"bila": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__,
+    try:
+        version = metadata.version("bila")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        version = "unknown"
+    return {"bila": version, "mujoco": mujoco.__version__, "numpy": np.__version__,
             "h5py": h5py.__version__, "python": sys.version.split()[0], "git_revision": rev}
 
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from bila_sim.config import GeneratorConfig, config_from_dict
-from bila_sim.data.shards import DatasetDir, EpisodeRecord
-from bila_sim.episode.run import ActionResult, act
 from bila_sim.data.generate import episode_rng
+from bila_sim.data.shards import DatasetDir, EpisodeRecord
 from bila_sim.episode.policy import Plan
+from bila_sim.episode.run import ActionResult, act
 from bila_sim.world.scene import HEAD_CAMERA, Scene, sample_scene
 
 

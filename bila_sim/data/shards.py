@@ -20,7 +20,6 @@ import h5py
 import numpy as np
 
 from bila_sim.data.schema import (
-    DEPTH_SCALE,
     FIXED,
     FORMAT,
     IMAGES,

@@ -8,7 +8,7 @@ SudachiPy tokenizer that vocabularies, metrics and data cards share.
 
 from bila_sim.language.grammar import LANGS, MAJOR, Caption, describe, display_name, required
 from bila_sim.language.parse import mentioned_objects, predicted_kinds, primary_object
-from bila_sim.language.tokenize import english_tokens, japanese_tokenizer_name, japanese_tokens, tokenize
+from bila_sim.language.tokenizers import english_tokens, japanese_tokenizer_name, japanese_tokens, tokenize
 
 __all__ = [
     "LANGS", "MAJOR", "Caption", "describe", "display_name", "english_tokens", "japanese_tokenizer_name",
