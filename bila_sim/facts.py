@@ -27,7 +27,7 @@ the rest are what became of the subject by the end of the episode."""
 
 INTERACTIONS = ("hit", "lands_on", "knocks")
 """Kinds in which one instance touches another (the rest are changes of state)."""
-COLLISION_KINDS = ("hit", "lands_on")
+COLLISION_KINDS = frozenset({"hit", "lands_on"})
 """Kinds that make an episode a collision: the robot touches an obstacle."""
 STATES = ("tips_over", "falls_off", "rolls", "pushed")
 """Changes of state: what became of an instance by the end of the episode."""

@@ -4,8 +4,8 @@ The paper sorts its lowest-scoring test sentences by hand into four kinds of
 error. Here every reference caption was generated from the episode's outcome
 record, so the same sorting can be decided from that record instead of by a
 person: `categorize` reads what a predicted sentence states with the metrics'
-own readers (`bila_model.metrics.predicted_kinds`,
-`bila_sim.language.grammar.mentioned_objects`) and compares it with the outcomes,
+own readers (`bila_sim.language.parse.predicted_kinds`,
+`bila_sim.language.parse.mentioned_objects`) and compares it with the outcomes,
 `error_analysis` applies it to the N lowest CIDEr-D episodes of a run, and
 `write_error_analysis` writes ``error_analysis.md``.
 

@@ -2,7 +2,7 @@
 
 `grammar` realises an episode's outcomes as English and Japanese sentences;
 `parse` recovers from a sentence which objects and outcome kinds it states (what
-the grounded metrics use); `tokenize` holds the one English and the one
+the grounded metrics use); `tokenizers` holds the one English and the one
 SudachiPy tokenizer that vocabularies, metrics and data cards share.
 """
 
