@@ -1,6 +1,5 @@
-"""bila_model.analysis (error categories from the outcome record) and bila_model.figures (qualitative figures)."""
+"""bila_model.experiments: analysis (error categories from the outcome record) and figures (qualitative figures)."""
 
-import dataclasses
 import json
 import random
 
@@ -8,8 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bila_model import pipeline
-from bila_model.analysis import (
+from bila_model.experiments.analysis import (
     CATEGORIES,
     OBSTACLE,
     OTHERS,
@@ -17,19 +15,22 @@ from bila_model.analysis import (
     SERIOUS,
     categorize,
     error_analysis,
-    ground_truth,
     load_ground_truth,
     run_error_analysis,
     write_error_analysis,
 )
-from bila_model.figures import DPI, FIGSIZE, collision_frame, figures_for_runs, pick_episodes, qualitative_figure
+from bila_model.experiments.figures import (
+    DPI,
+    FIGSIZE,
+    collision_frame,
+    figures_for_runs,
+    pick_episodes,
+    qualitative_figure,
+)
 from bila_model.metrics import GroundTruth
-from bila_model.training import TrainOptions
-from bila_sim.captions import describe, display_name
-from bila_sim.config import GeneratorConfig
-from bila_sim.dataset import DatasetDir
-from bila_sim.events import HAND_ID, TARGET_ID, Outcome
-from bila_sim.generate import generate
+from bila_sim.data import DatasetDir, DatasetError, EpisodeRecord
+from bila_sim.facts import HAND_ID, TARGET_ID, Outcome
+from bila_sim.language.grammar import describe, display_name
 
 NAMES = {1: "desk", 2: "hand", 3: "forearm", 4: "coffee_mug", 5: "bowl", 6: "apple", 7: "white_cup"}
 """A scene: the robot places a coffee mug on a desk holding a bowl, an apple and a white cup."""
@@ -166,51 +167,41 @@ def test_the_markdown_table_sums_to_n(tmp_path):
     assert "white cup \\| and more" in text and "a test" in text
 
 
-# ---- a tiny dataset: ground truth, figures --------------------------------------------------
+# ---- the tiny dataset: ground truth, figures ------------------------------------------------
+# ``tiny_data`` and ``tiny_cam`` (tests/conftest.py): 24 generated episodes and a CAM trained on them.
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """24 generated episodes and a CAM trained on them for one epoch (as in tests/test_model.py)."""
-    root = tmp_path_factory.mktemp("analysis")
-    config = dataclasses.replace(GeneratorConfig(), dataset=dataclasses.replace(GeneratorConfig().dataset,
-                                                                                shard_size=12))
-    generate(root / "data", 24, 2, 0, config, progress=False)
-    pipeline.train_cam(root / "data", root / "cam", TrainOptions(epochs=1, batch_size=8), progress=False)
-    return root
-
-
-@pytest.fixture(scope="module")
-def episodes(tiny) -> dict[int, dict]:
+def episodes(tiny_data) -> dict[int, EpisodeRecord]:
     """Every stored episode of the tiny dataset, by index (the ``cam`` split holds them all)."""
-    data = DatasetDir(tiny / "data")
-    return {k: data.episode(k) for k in sorted(k for part in data.splits()["cam"].values() for k in part)}
+    data = DatasetDir(tiny_data)
+    return {k: data.record(k) for k in sorted(k for part in data.splits()["cam"].values() for k in part)}
 
 
-def _fake_run(folder, data_dir, episodes: dict[int, dict], prediction, cider) -> None:
-    """A captioner run folder with only what `pipeline.evaluate` writes that the analysis reads."""
+def _fake_run(folder, data_dir, episodes: dict[int, EpisodeRecord], prediction, cider) -> None:
+    """A captioner run folder with only what `bila_model.evaluate.evaluate` writes that the analysis reads."""
     folder.mkdir()
     (folder / "config.json").write_text(json.dumps({"kind": "captioner", "data": str(data_dir), "lang": "en"}))
-    refs = {k: [t for lang, t in zip(e["captions"]["lang"], e["captions"]["text"], strict=True) if lang == "en"]
-            for k, e in episodes.items()}
+    refs = {k: e.texts("en") for k, e in episodes.items()}
     (folder / "predictions-test-beam1.json").write_text(json.dumps(
         [{"episode": k, "prediction": prediction(k, refs[k]), "references": refs[k]} for k in episodes]))
     (folder / "metrics-test-beam1.json").write_text(json.dumps({"per_item": {"CIDEr-D": {
         str(k): cider(k) for k in episodes}}}))
 
 
-def test_ground_truth_of_stored_episodes(tiny, episodes):
-    record = load_ground_truth(tiny / "data", list(episodes))
+def test_ground_truth_of_stored_episodes(tiny_data, episodes):
+    record = load_ground_truth(tiny_data, list(episodes))
     for k, e in episodes.items():
-        names = dict(zip(e["instances"]["id"], e["instances"]["name"], strict=True))
-        assert record[k] == ground_truth(e["outcomes"], names, e["collision"])
-        assert record[k].collision == bool(e["collision"]) and len(record[k].outcomes) == len(e["outcomes"]["kind"])
-    with pytest.raises(ValueError, match="not in"):
-        load_ground_truth(tiny / "data", [10_000])
+        assert record[k] == GroundTruth(list(e.outcomes), e.names, e.collision)
+        assert record[k].collision == e.collision and len(record[k].outcomes) == len(e.outcomes)
+        assert all(isinstance(o, Outcome) for o in record[k].outcomes) and record[k].names[TARGET_ID] == e.target
+    assert any(record[k].outcomes for k in episodes)  # not only empty outcome lists compared
+    with pytest.raises(DatasetError, match="not in"):
+        load_ground_truth(tiny_data, [10_000])
 
 
-def test_a_run_whose_predictions_are_references_has_only_others(tiny, episodes, tmp_path):
-    _fake_run(tmp_path / "run", tiny / "data", episodes, lambda k, refs: refs[-1], lambda k: k / 100)
+def test_a_run_whose_predictions_are_references_has_only_others(tiny_data, episodes, tmp_path):
+    _fake_run(tmp_path / "run", tiny_data, episodes, lambda k, refs: refs[-1], lambda k: k / 100)
     analysis = run_error_analysis(tmp_path / "run", n=10)
     assert [r.episode for r in analysis.rows] == sorted(episodes)[:10]
     assert analysis.counts()[OTHERS] == 10 and analysis.scored == len(episodes)
@@ -224,38 +215,38 @@ def _png(path) -> np.ndarray:
         return np.asarray(image.convert("RGB"))
 
 
-def test_a_figure_of_a_colliding_episode(tiny, episodes, tmp_path):
-    k = min(k for k, e in episodes.items() if e["collision"])
-    frame, title = collision_frame(tiny / "data", k)
-    assert title == f"first collision (step {episodes[k]['first_hit_step']})"
-    assert frame.shape == episodes[k]["rgb"].shape and np.abs(frame.astype(int) - episodes[k]["rgb"]).mean() > 1
-    caps = episodes[k]["captions"]
-    ja = [t for lang, t in zip(caps["lang"], caps["text"], strict=True) if lang == "ja"]
-    out = qualitative_figure(tiny / "data", k, tiny / "cam", {"NNFCM": caps["text"][0], "a baseline": ja[0]},
-                             list(caps["text"][:5]), tmp_path / "figure.png")
+def test_a_figure_of_a_colliding_episode(tiny_data, tiny_cam, episodes, tmp_path):
+    k = min(k for k, e in episodes.items() if e.collision)
+    frame, title = collision_frame(tiny_data, k)
+    assert title == f"first collision (step {episodes[k].first_hit_step})"
+    assert frame.shape == episodes[k].rgb.shape and np.abs(frame.astype(int) - episodes[k].rgb).mean() > 1
+    texts = [c.text for c in episodes[k].captions]
+    ja = episodes[k].texts("ja")
+    out = qualitative_figure(tiny_data, k, tiny_cam, {"NNFCM": texts[0], "a baseline": ja[0]},
+                             texts[:5], tmp_path / "figure.png")
     pixels = _png(out)
     images = pixels[: pixels.shape[0] // 2]
     assert pixels.std() > 20 and images.std() > 20 and (pixels < 100).mean() > 0.01  # images and dark text
     with pytest.raises(ValueError, match="does not exist"):
-        qualitative_figure(tiny / "data", k, tiny / "cam", {"NNFCM": "x"}, [], tmp_path / "no" / "f.png")
+        qualitative_figure(tiny_data, k, tiny_cam, {"NNFCM": "x"}, [], tmp_path / "no" / "f.png")
     with pytest.raises(ValueError, match="do not fit one figure"):
-        qualitative_figure(tiny / "data", k, tiny / "cam", {"NNFCM": "x"}, [caps["text"][0] * 5] * 40, out)
+        qualitative_figure(tiny_data, k, tiny_cam, {"NNFCM": "x"}, [texts[0] * 5] * 40, out)
 
 
-def test_a_safe_episode_shows_its_final_frame(tiny, episodes):
-    k = min(k for k, e in episodes.items() if not e["collision"])
-    assert collision_frame(tiny / "data", k)[1] == f"no collision: final frame (step {episodes[k]['steps'] - 1})"
+def test_a_safe_episode_shows_its_final_frame(tiny_data, episodes):
+    k = min(k for k, e in episodes.items() if not e.collision)
+    assert collision_frame(tiny_data, k)[1] == f"no collision: final frame (step {episodes[k].steps - 1})"
 
 
-def test_figures_for_runs_pick_wins_and_losses(tiny, episodes, tmp_path):
-    colliding = {k: e for k, e in episodes.items() if e["collision"]}
+def test_figures_for_runs_pick_wins_and_losses(tiny_data, tiny_cam, episodes, tmp_path):
+    colliding = {k: e for k, e in episodes.items() if e.collision}
     full = {k: float(i) for i, k in enumerate(sorted(colliding))}  # the full model: better on later episodes
-    _fake_run(tmp_path / "full", tiny / "data", colliding, lambda k, refs: refs[0], full.get)
-    _fake_run(tmp_path / "base", tiny / "data", colliding, lambda k, refs: "the robot will hit it", lambda k: 3.0)
+    _fake_run(tmp_path / "full", tiny_data, colliding, lambda k, refs: refs[0], full.get)
+    _fake_run(tmp_path / "base", tiny_data, colliding, lambda k, refs: "the robot will hit it", lambda k: 3.0)
     runs = {"NNFCM": tmp_path / "full", "baseline": tmp_path / "base"}
     out = tmp_path / "figs"
     out.mkdir()
-    paths = figures_for_runs(tiny / "data", tiny / "cam", runs, "NNFCM", out, n_best=1, n_worst=1)
+    paths = figures_for_runs(tiny_data, tiny_cam, runs, "NNFCM", out, n_best=1, n_worst=1)
     first, last = min(colliding), max(colliding)
     assert paths == [out / f"episode-{last}.png", out / f"episode-{first}.png"]
     for path in paths:
@@ -264,7 +255,7 @@ def test_figures_for_runs_pick_wins_and_losses(tiny, episodes, tmp_path):
     assert f"| [episode-{last}.png](episode-{last}.png) | {last} | full model wins most |" in index
     assert "full model loses most | -3.000 | 0.000 | 3.000 |" in index
     with pytest.raises(ValueError, match="episode 10000 is not in the test-beam1 predictions"):
-        figures_for_runs(tiny / "data", tiny / "cam", runs, "NNFCM", out, episodes=[10_000])
+        figures_for_runs(tiny_data, tiny_cam, runs, "NNFCM", out, episodes=[10_000])
 
 
 def test_picks_are_deterministic_and_checked():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from bila_model.knn import Datastore, DatastoreBuilder, knn_distribution, mix_log_probs
+from bila_model.models.knn import Datastore, DatastoreBuilder, knn_distribution, mix_log_probs
 
 B, N, D, V = 3, 500, 16, 50
 SEEDS = (0, 1, 2, 3)

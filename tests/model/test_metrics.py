@@ -17,9 +17,11 @@ from pycocoevalcap.rouge.rouge import Rouge
 from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
 
 from bila_model import metrics
-from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores, predicted_kinds, primary_object
-from bila_sim.captions import describe
-from bila_sim.events import Outcome, is_collision
+from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
+from bila_sim.errors import BilaError, MissingDependencyError
+from bila_sim.facts import Outcome, is_collision
+from bila_sim.language.grammar import describe
+from bila_sim.language.parse import predicted_kinds, primary_object
 
 needs_java = pytest.mark.skipif(shutil.which("java") is None,
                                 reason="the PTB tokenizer and METEOR need Java (`java` is not on PATH)")
@@ -167,13 +169,14 @@ def test_unknown_language_is_refused():
 
 def test_unwritable_tokenizer_folder_is_explained(monkeypatch):
     monkeypatch.setattr(metrics.os, "access", lambda path, mode: False)
-    with pytest.raises(RuntimeError, match="virtual environment"):
+    with pytest.raises(MissingDependencyError, match="virtual environment") as error:
         CaptionScorer().score({"a": "x"}, {"a": ["x"]})
+    assert isinstance(error.value, BilaError) and isinstance(error.value, ImportError)
 
 
 def test_missing_java_is_explained(monkeypatch):
     monkeypatch.setattr(metrics.shutil, "which", lambda name: None)
-    with pytest.raises(RuntimeError, match="`java` is not on PATH"):
+    with pytest.raises(MissingDependencyError, match="`java` is not on PATH"):
         CaptionScorer().score({"a": "x"}, {"a": ["x"]})
 
 

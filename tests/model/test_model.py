@@ -1,6 +1,5 @@
 """bila_model: a tiny end-to-end run, the overfitting check, datastore keys, decoding, bad input."""
 
-import dataclasses
 import json
 import math
 import subprocess
@@ -10,14 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from bila_model import pipeline
-from bila_model.data import BOS, EOS, PAD, Vocabulary, english_tokens, load_arrays
-from bila_model.decode import DecodeOptions, generate
-from bila_model.nnfcm import CaptionerConfig, roi_pool
-from bila_model.training import TrainOptions, generalization_loss, load_weights
-from bila_sim.config import GeneratorConfig
-from bila_sim.dataset import DatasetDir
-from bila_sim.generate import generate as generate_dataset
+from bila_model.data import BOS, EOS, PAD, Vocabulary, caption_data, captioner_batch, load_arrays
+from bila_model.evaluate import evaluate
+from bila_model.models import build_captioner, check_method, encode_batch
+from bila_model.models.decode import DecodeOptions, generate
+from bila_model.models.nnfcm import CaptionerConfig, roi_pool
+from bila_model.runs import RunError, load_cam, load_captioner, load_weights
+from bila_model.train import TrainOptions, generalization_loss, train_cam, train_captioner
+from bila_sim.data.shards import DatasetDir
+from bila_sim.errors import BilaError, ConfigError
+from bila_sim.language import english_tokens
 
 TINY = CaptionerConfig(vocab_size=12, d_model=48, heads=2, ff=96, dropout=0.0)
 
@@ -33,57 +34,54 @@ def _features(b: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
 
 
 @pytest.fixture(scope="module")
-def tiny_runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("model")
-    config = dataclasses.replace(GeneratorConfig(),
-                                 dataset=dataclasses.replace(GeneratorConfig().dataset, shard_size=12))
-    generate_dataset(root / "data", 24, 2, 0, config, progress=False)
-    options = TrainOptions(epochs=1, batch_size=8)
-    cam = pipeline.train_cam(root / "data", root / "cam", options, progress=False)
-    cap = pipeline.train_captioner(root / "data", root / "cam", root / "cap", options, progress=False)
-    return root, cam, cap
+def cap(tiny_data, tiny_cam, tmp_path_factory):
+    """An NNFCM captioner trained for one epoch on the session's tiny dataset and CAM: (run folder, summary)."""
+    run = tmp_path_factory.mktemp("model") / "cap"
+    summary = train_captioner(tiny_data, tiny_cam, run, TrainOptions(epochs=1, batch_size=8), progress=False)
+    return run, summary
 
 
-def test_tiny_end_to_end_run(tiny_runs):
-    root, cam, cap = tiny_runs
+def test_tiny_end_to_end_run(tiny_cam, cap):
+    run, summary = cap
+    cam = json.loads((tiny_cam / "metrics.json").read_text())
     assert set(cam) >= {"accuracy", "f1", "auroc", "attention_on_collided"}
-    assert (root / "cam" / "curves.png").exists() and (root / "cap" / "datastore.pt").exists()
-    metrics = pipeline.evaluate(root / "cap", "val", progress=False)
+    assert summary["epochs"] == 1 and summary["best_epoch"] == 1
+    assert (tiny_cam / "curves.png").exists() and (run / "datastore.pt").exists()
+    metrics = evaluate(run, "val", progress=False)
     assert {"BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object"} <= set(metrics)
-    predictions = json.loads((root / "cap" / "predictions-val-beam1.json").read_text())
+    predictions = json.loads((run / "predictions-val-beam1.json").read_text())
     assert len(predictions) == metrics["episodes"] and all(p["references"] for p in predictions)
 
 
-def test_training_resumes_from_the_last_epoch(tiny_runs, tmp_path):
-    root, _, _ = tiny_runs
+def test_training_resumes_from_the_last_epoch(tiny_data, tmp_path):
     run = tmp_path / "cam"
-    pipeline.train_cam(root / "data", run, TrainOptions(epochs=1, batch_size=8), progress=False)
+    train_cam(tiny_data, run, TrainOptions(epochs=1, batch_size=8), progress=False)
     log = (run / "log.csv").read_text()
-    pipeline.train_cam(root / "data", run, TrainOptions(epochs=1, batch_size=8), progress=False)
+    train_cam(tiny_data, run, TrainOptions(epochs=1, batch_size=8), progress=False)
     assert (run / "log.csv").read_text() == log  # nothing left to do: the epoch is not redone
-    with pytest.raises(pipeline.RunError, match="another configuration"):
-        pipeline.train_cam(root / "data", run, TrainOptions(epochs=2, batch_size=4), progress=False)
+    with pytest.raises(RunError, match="another configuration"):
+        train_cam(tiny_data, run, TrainOptions(epochs=2, batch_size=4), progress=False)
 
 
-def test_a_run_of_another_kind_is_refused(tiny_runs, tmp_path):
-    root, _, _ = tiny_runs
-    with pytest.raises(pipeline.RunError, match="is a 'cam' run"):
-        pipeline.load_captioner(root / "cam")
-    with pytest.raises(pipeline.RunError, match="not a run folder"):
-        pipeline.load_cam(tmp_path)
-    done = subprocess.run([sys.executable, "-m", "bila_model.cli", "evaluate", "--run", str(root / "cam")],
+def test_a_run_of_another_kind_is_refused(tiny_cam, tmp_path):
+    with pytest.raises(RunError, match="is a 'cam' run"):
+        load_captioner(tiny_cam)
+    with pytest.raises(RunError, match="not a run folder"):
+        load_cam(tmp_path)
+    assert issubclass(RunError, BilaError) and not issubclass(RunError, ValueError)
+    done = subprocess.run([sys.executable, "-m", "bila_model.cli", "evaluate", "--run", str(tiny_cam)],
                           capture_output=True, text=True)
     assert done.returncode == 2 and "is a 'cam' run" in done.stderr and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("bila-model: error: ")
 
 
-def test_datastore_keys_are_the_decoder_states_of_inference(tiny_runs):
-    root, _, _ = tiny_runs
-    model, vocab, config, store = pipeline.load_captioner(root / "cap")
-    cam, _ = pipeline.load_cam(root / "cam")
-    first = DatasetDir(root / "data").splits()["caption"]["train"][:1]
-    data = pipeline.caption_data(load_arrays(root / "data", first, progress=False), cam, first, vocab, "en")
+def test_datastore_keys_are_the_decoder_states_of_inference(tiny_data, tiny_cam, cap):
+    model, vocab, config, store = load_captioner(cap[0])
+    cam, _ = load_cam(tiny_cam)
+    first = DatasetDir(tiny_data).splits()["caption"]["train"][:1]
+    data = caption_data(load_arrays(tiny_data, first, progress=False), cam, first, vocab, "en")
     tokens = torch.tensor(data.tokens[0][0])[None]
-    enc = pipeline.encode_batch(model, pipeline.captioner_batch(data, np.array([0])))
+    enc = encode_batch(model, captioner_batch(data, np.array([0])))
     with torch.no_grad():
         for t in (1, 3, tokens.shape[1] - 1):
             _, z = model.decode_step(enc, tokens[:, :t])  # what decoding sees after t tokens
@@ -99,7 +97,7 @@ def test_the_captioner_overfits_eight_samples(method):
     batch = _features(8, g)
     captions = [[BOS, *torch.randint(4, 12, (6,), generator=g).tolist(), EOS] for _ in range(8)]
     batch["tokens"] = torch.tensor(captions)
-    model = pipeline.build_captioner(method, TINY)
+    model = build_captioner(method, TINY)
     optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
     for _ in range(800 if method == "sat" else 300):  # the LSTM needs more steps than attention
         terms = model(batch)
@@ -109,7 +107,7 @@ def test_the_captioner_overfits_eight_samples(method):
     model.eval()
     with torch.no_grad():
         assert float(model(batch)["ce"]) < 0.02
-        enc = pipeline.encode_batch(model, batch)
+        enc = encode_batch(model, batch)
         for beam in (1, 3):
             decoded = generate(model, enc, DecodeOptions(beam=beam, max_len=10))
             assert decoded == [c[1:-1] for c in captions]
@@ -119,10 +117,10 @@ def test_the_captioner_overfits_eight_samples(method):
 def test_a_decoding_step_equals_the_last_position_of_the_full_decoder(method):
     g = torch.Generator().manual_seed(2)
     torch.manual_seed(0)
-    model = pipeline.build_captioner(method, TINY).eval()
+    model = build_captioner(method, TINY).eval()
     tokens = torch.cat([torch.full((2, 1), BOS), torch.randint(4, 12, (2, 7), generator=g)], dim=1)
     with torch.no_grad():
-        enc = pipeline.encode_batch(model, _features(2, g))
+        enc = encode_batch(model, _features(2, g))
         for t in (1, 4, 8):
             logits, z = model.decode(enc, tokens[:, :t])
             step_logits, step_z = model.decode_step(enc, tokens[:, :t])
@@ -130,15 +128,13 @@ def test_a_decoding_step_equals_the_last_position_of_the_full_decoder(method):
 
 
 @pytest.mark.parametrize("method", ["rfcm", "sat"])
-def test_a_baseline_trains_and_evaluates_end_to_end(tiny_runs, tmp_path, method):
-    root, _, _ = tiny_runs
+def test_a_baseline_trains_and_evaluates_end_to_end(tiny_data, tiny_cam, tmp_path, method):
     run = tmp_path / method
-    pipeline.train_captioner(root / "data", root / "cam", run, TrainOptions(epochs=1, batch_size=8), method,
-                             progress=False)
+    train_captioner(tiny_data, tiny_cam, run, TrainOptions(epochs=1, batch_size=8), method, progress=False)
     assert not (run / "datastore.pt").exists()  # baselines decode without the NNCM
-    model, _, config, store = pipeline.load_captioner(run)
+    model, _, config, store = load_captioner(run)
     assert type(model).__name__ == method.upper() and store is None and config["decode"]["lam"] == 0.0
-    metrics = pipeline.evaluate(run, "val", progress=False)
+    metrics = evaluate(run, "val", progress=False)
     assert metrics["knn"] is False and 0.0 <= metrics["CIDEr-D"]
 
 
@@ -150,11 +146,11 @@ def test_nnfcm_contrasts_the_image_with_text_that_has_not_seen_it():
     other = dict(batch, features=torch.rand_like(batch["features"]))
     tokens = torch.tensor([[BOS, 5, 6, 7, PAD], [BOS, 8, 9, 10, 11]])
     torch.manual_seed(0)
-    model = pipeline.build_captioner("nnfcm", TINY).eval()
+    model = build_captioner("nnfcm", TINY).eval()
     with torch.no_grad():
-        (image_a, text_a), (image_b, text_b) = (model.contrast(pipeline.encode_batch(model, b), tokens)
+        (image_a, text_a), (image_b, text_b) = (model.contrast(encode_batch(model, b), tokens)
                                                 for b in (batch, other))
-        padded = model.contrast(pipeline.encode_batch(model, batch), tokens[:1, :4])[1]
+        padded = model.contrast(encode_batch(model, batch), tokens[:1, :4])[1]
     assert torch.equal(text_a, text_b) and not torch.allclose(image_a, image_b)
     assert torch.allclose(padded, text_a[:1], atol=1e-6)  # padding is not part of the caption
 
@@ -163,10 +159,10 @@ def test_weights_of_another_model_version_fail_with_what_to_do(tmp_path):
     """A run trained before the architecture changed (e.g. a CAIE layer gained a feed-forward) is refused
     in one line that names the run, not with torch's list of missing keys."""
     torch.manual_seed(0)
-    model = pipeline.build_captioner("nnfcm", TINY)
+    model = build_captioner("nnfcm", TINY)
     state = {k.replace("ffs.0", "ff"): v for k, v in model.state_dict().items() if "ffs.1" not in k}
     path = tmp_path / "run" / "best.pt"
-    with pytest.raises(ValueError, match=r"best.pt holds NNFCM weights of another code version .*train it again"):
+    with pytest.raises(RunError, match=r"best.pt holds NNFCM weights of another code version .*train it again"):
         load_weights(model, state, path)
     load_weights(model, model.state_dict(), path)  # its own weights load
 
@@ -179,9 +175,9 @@ def test_the_baselines_see_no_cam_map():
     tokens = torch.tensor([[BOS, 5, 6, 7]] * 2)
     for method, same in (("rfcm", True), ("sat", True), ("nnfcm", False)):
         torch.manual_seed(0)
-        model = pipeline.build_captioner(method, TINY).eval()
+        model = build_captioner(method, TINY).eval()
         with torch.no_grad():
-            outs = [model.decode(pipeline.encode_batch(model, b), tokens)[0] for b in (batch, other)]
+            outs = [model.decode(encode_batch(model, b), tokens)[0] for b in (batch, other)]
         assert torch.equal(outs[0], outs[1]) == same, method
 
 
@@ -189,7 +185,7 @@ def test_sat_attention_regulariser_counts_the_predicting_steps_whatever_the_padd
     """A caption's coverage term is the same alone and padded in a batch beside a longer one."""
     g = torch.Generator().manual_seed(3)
     torch.manual_seed(0)
-    model = pipeline.build_captioner("sat", TINY).eval()
+    model = build_captioner("sat", TINY).eval()
     batch = _features(2, g)
     short, long = [BOS, 5, 6, EOS], [BOS, 5, 6, 7, 8, 9, EOS]
     batch["tokens"] = torch.tensor([short + [PAD] * 3, long])
@@ -201,7 +197,7 @@ def test_sat_attention_regulariser_counts_the_predicting_steps_whatever_the_padd
 
 
 def test_relative_geometry_of_box_pairs():
-    from bila_model.baselines import relative_geometry
+    from bila_model.models.baselines import relative_geometry
 
     boxes = torch.tensor([[[0.0, 0.0, 10.0, 10.0], [20.0, 0.0, 40.0, 10.0]]])
     g = relative_geometry(boxes)[0]
@@ -210,14 +206,12 @@ def test_relative_geometry_of_box_pairs():
     assert torch.allclose(g[1, 0, 2:], torch.tensor([math.log(0.5), 0.0]))
 
 
-def test_a_japanese_captioner_runs_end_to_end(tiny_runs, tmp_path):
-    root, _, _ = tiny_runs
+def test_a_japanese_captioner_runs_end_to_end(tiny_data, tiny_cam, tmp_path):
     run = tmp_path / "ja"
-    pipeline.train_captioner(root / "data", root / "cam", run, TrainOptions(epochs=1, batch_size=8), lang="ja",
-                             progress=False)
+    train_captioner(tiny_data, tiny_cam, run, TrainOptions(epochs=1, batch_size=8), lang="ja", progress=False)
     vocab = json.loads((run / "vocab.json").read_text(encoding="utf-8"))
     assert any("\u3040" <= ch <= "\u30ff" for token in vocab for ch in token)  # kana tokens
-    metrics = pipeline.evaluate(run, "val", progress=False)
+    metrics = evaluate(run, "val", progress=False)
     assert metrics["METEOR"] is None and metrics["CIDEr-D"] >= 0.0  # METEOR is English only
     predictions = json.loads((run / "predictions-val-beam1.json").read_text(encoding="utf-8"))
     assert " " not in predictions[0]["references"][0]  # Japanese references are not space-split
@@ -243,44 +237,47 @@ def test_generalization_loss():
     assert generalization_loss(0.9, 1.0) < 0
 
 
-def test_the_trained_cam_guides_placement_in_bila_sim(tiny_runs, tmp_path):
-    root, _, _ = tiny_runs
+def test_the_trained_cam_guides_placement_in_bila_sim(tiny_cam, tmp_path):
     maps = {}
     for provider in ("cam", "geometric"):
         out = tmp_path / provider
-        args = ["--attention", provider] + (["--cam-run", str(root / "cam")] if provider == "cam" else [])
+        args = ["--attention", provider] + (["--cam-run", str(tiny_cam)] if provider == "cam" else [])
         done = subprocess.run([sys.executable, "-m", "bila_sim.cli", "generate", "--out", str(out),
                                "--episodes", "2", "--workers", "1", *args], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         data = DatasetDir(out)
         assert data.manifest["config"]["attention"]["provider"] == provider
-        maps[provider] = data.episode(0)["attention"]
+        maps[provider] = data.record(0).attention
     assert not np.array_equal(maps["cam"], maps["geometric"])  # the same scene, guided by the learned map
 
 
-def test_caption_a_stored_episode_and_a_live_scene(tiny_runs, tmp_path):
+def test_caption_a_stored_episode_and_a_live_scene(tiny_data, cap, tmp_path):
     from bila_model.inference import Captioner
-    from bila_sim.scene import make_scene
+    from bila_sim.world.scene import make_scene
 
-    root, _, _ = tiny_runs
-    episode = DatasetDir(root / "data").splits()["caption"]["test"][0]
-    done = subprocess.run([sys.executable, "-m", "bila_model.cli", "caption", "--run", str(root / "cap"),
-                           "--episode", f"{root / 'data'}:{episode}", "--out", str(tmp_path / "c.png")],
+    run = cap[0]
+    episode = DatasetDir(tiny_data).splits()["caption"]["test"][0]
+    done = subprocess.run([sys.executable, "-m", "bila_model.cli", "caption", "--run", str(run),
+                           "--episode", f"{tiny_data}:{episode}", "--out", str(tmp_path / "c.png")],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "p(collision) = " in done.stdout and (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
-    captioner = Captioner(root / "cap")
+    captioner = Captioner(run)
     scene = make_scene(5, destination="desk")
     result = captioner.caption_scene(scene, rng=np.random.default_rng(0))
     assert isinstance(result.sentence, str) and 0.0 <= result.p_collision <= 1.0
     assert result.overlay().shape == (224, 224, 3)
     scene.close()
-    bad = subprocess.run([sys.executable, "-m", "bila_model.cli", "caption", "--run", str(root / "cap"),
-                          "--episode", f"{root / 'data'}:9999"], capture_output=True, text=True)
+    bad = subprocess.run([sys.executable, "-m", "bila_model.cli", "caption", "--run", str(run),
+                          "--episode", f"{tiny_data}:9999"], capture_output=True, text=True)
     assert bad.returncode == 2 and "out of range" in bad.stderr
 
 
 def test_an_unknown_method_is_refused_before_any_work(tmp_path):
-    with pytest.raises(pipeline.RunError, match="valid methods are: nnfcm, "):
-        pipeline.train_captioner(tmp_path / "no-data", tmp_path / "no-cam", tmp_path / "run", TrainOptions(), "bogus")
+    with pytest.raises(ConfigError, match="valid methods are: nnfcm, "):
+        train_captioner(tmp_path / "no-data", tmp_path / "no-cam", tmp_path / "run", TrainOptions(), "bogus")
     assert not (tmp_path / "run").exists()
+    with pytest.raises(ConfigError, match="unknown method 'bogus'"):
+        check_method("bogus")
+    with pytest.raises(ConfigError, match="valid methods are"):
+        build_captioner("bogus", TINY)

@@ -1,6 +1,5 @@
 """The results table: paired tests, aggregation over seeds, the written table; one slow end-to-end run."""
 
-import dataclasses
 import json
 import multiprocessing
 import os
@@ -10,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from bila_model import table
+from bila_model.experiments import table
+from bila_sim.errors import ConfigError
 
 
 def test_paired_bootstrap_finds_a_real_difference_and_not_a_null_one():
@@ -61,9 +61,9 @@ def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_method
 
 
 def test_bad_table_specs_are_refused():
-    with pytest.raises(ValueError, match="distinct"):
+    with pytest.raises(ConfigError, match="distinct"):
         table.TableSpec("d", "c", "r", "o", seeds=(0, 0))
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ConfigError, match="positive"):
         table.TableSpec("d", "c", "r", "o", jobs=0)
 
 
@@ -82,19 +82,11 @@ def test_a_terminated_table_stops_its_workers():
 
 
 @pytest.mark.slow
-def test_make_table_end_to_end_on_a_tiny_dataset(tmp_path):
-    """Every stage for real on 24 episodes: train 4 methods x 2 seeds, sweep on val, test, table, figures."""
-    from bila_model import pipeline
-    from bila_model.training import TrainOptions
-    from bila_sim.config import GeneratorConfig
-    from bila_sim.generate import generate as generate_dataset
-
-    config = dataclasses.replace(GeneratorConfig(), dataset=dataclasses.replace(GeneratorConfig().dataset,
-                                                                                shard_size=12))
-    generate_dataset(tmp_path / "data", 24, 2, 0, config, progress=False)
-    pipeline.train_cam(tmp_path / "data", tmp_path / "cam", TrainOptions(epochs=1), progress=False)
-    spec = table.TableSpec(str(tmp_path / "data"), str(tmp_path / "cam"), str(tmp_path / "runs"),
-                           str(tmp_path / "results"), seeds=(0, 1), epochs=1, jobs=2)
+def test_make_table_end_to_end_on_a_tiny_dataset(tiny_data, tiny_cam, tmp_path):
+    """Every stage for real on the session's 24 episodes and CAM (tests/conftest.py): train 4 methods x 2 seeds,
+    sweep on val, test, table, figures."""
+    spec = table.TableSpec(str(tiny_data), str(tiny_cam), str(tmp_path / "runs"), str(tmp_path / "results"),
+                           seeds=(0, 1), epochs=1, jobs=2)
     path = table.make_table(spec)
     assert "NNFCM (full)" in path.read_text(encoding="utf-8")
     results = tmp_path / "results"

@@ -7,10 +7,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from bila_sim import assets, shapes
-from bila_sim.catalog import OBJECTS, get_object
 from bila_sim.errors import AssetError, UnknownNameError
-from bila_sim.physics import (
+from bila_sim.world import assets, shapes
+from bila_sim.world.catalog import OBJECTS, get_object
+from bila_sim.world.physics import (
     COLLISION_GROUP,
     CONTACT_SOLREF,
     ROLLING_FRICTION,

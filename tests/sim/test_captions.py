@@ -12,10 +12,11 @@ import re
 import numpy as np
 import pytest
 
-from bila_sim import catalog
-from bila_sim.captions import Caption, describe, display_name, mentioned_objects, required
 from bila_sim.errors import ConfigError, UnknownNameError
-from bila_sim.events import AGENTS, FIRST_OBSTACLE_ID, TARGET_ID, Outcome, is_collision
+from bila_sim.facts import AGENTS, FIRST_OBSTACLE_ID, TARGET_ID, Outcome, is_collision
+from bila_sim.language.grammar import Caption, describe, display_name, required
+from bila_sim.language.parse import mentioned_objects
+from bila_sim.world import catalog
 
 NAMES = {1: "desk", 2: "hand", 3: "forearm", 4: "plastic_bottle", 5: "apple", 6: "white_cup",
          7: "book", 8: "baby_bottle"}

@@ -1,26 +1,24 @@
 """The data card: every section present, its numbers equal to the data, deterministic, clear errors.
 
-One tiny real dataset (12 attempts, 2 workers, shards of 6) is generated for the
-module; the numbers the card prints are checked against values recomputed here
-from the shards and splits directly, not through `bila_sim.card`.
+The card is written for the session's tiny real dataset (``tiny_data`` in
+tests/conftest.py); the numbers it prints are checked against values recomputed
+here from the manifest, shards and splits directly, not through `bila_sim.data.card`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
+import subprocess
 import sys
 from pathlib import Path
 
 import cv2
 import pytest
 
-from bila_sim.card import english_tokenizer, write_card
-from bila_sim.config import GeneratorConfig
-from bila_sim.dataset import DatasetError, ShardReader
+from bila_sim.data.card import english_tokenizer, write_card
+from bila_sim.data.shards import DatasetError, ShardReader
 from bila_sim.errors import BilaError
-from bila_sim.generate import generate
 
 SECTIONS = ("## Purpose", "## How it was generated", "## Sizes and splits", "## Distributions", "## Language",
             "## Example captions", "## Example pictures", "## Known limitations", "## License", "## Checksum")
@@ -28,18 +26,13 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory) -> Path:
-    config = GeneratorConfig()
-    config = dataclasses.replace(config, dataset=dataclasses.replace(config.dataset, shard_size=6))
-    out = tmp_path_factory.mktemp("card") / "ds"
-    generate(out, 12, 2, 0, config, progress=False)
-    return out
+def data_dir(tiny_data: Path) -> Path:
+    return tiny_data
 
 
 @pytest.fixture(scope="module")
-def card(data_dir: Path) -> Path:
-    out = data_dir.parent / "cards"
-    out.mkdir()
+def card(data_dir: Path, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("cards")
     write_card(data_dir, out / "tiny.md")
     return out / "tiny.md"
 
@@ -75,15 +68,15 @@ def test_card_numbers_match_the_data(data_dir: Path, card: Path):
         with ShardReader(path) as reader:
             episodes += len(reader)
     assert f"| episodes written | {episodes} |" in text
-    assert "| episode attempts | 12 |" in text
-    assert f"--episodes 12 --seed {manifest['seed']}" in text
+    assert "| episode attempts | 24 |" in text  # tiny_data: 24 attempts in shards of 12
+    assert f"--episodes 24 --seed {manifest['seed']}" in text
     for name, parts in json.loads((data_dir / "splits.json").read_text()).items():
         counts = " | ".join(str(len(parts[p])) for p in ("train", "val", "test"))
         assert f"| `{name}` | {counts} | {sum(map(len, parts.values()))} |" in text
     assert manifest["splits_sha256"] in text
     with ShardReader(data_dir / "shard-00000.h5") as reader:
         assert json.loads(reader.attrs["provenance"])["git_revision"] in text
-    assert "| `dataset.shard_size` | `6` |" in text
+    assert "| `dataset.shard_size` | `12` |" in text
 
 
 def test_english_vocabulary_is_recomputed_alike(data_dir: Path, card: Path):
@@ -109,9 +102,18 @@ def test_japanese_vocabulary_uses_sudachi_mode_c(data_dir: Path, card: Path):
     assert "SudachiPy split mode C" in row[-1]
 
 
-def test_without_a_japanese_tokenizer_the_card_says_so(data_dir: Path, tmp_path: Path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "sudachipy", None)  # makes `import sudachipy` fail
-    write_card(data_dir, tmp_path / "plain.md")
+def test_without_a_japanese_tokenizer_the_card_says_so(data_dir: Path, tmp_path: Path):
+    """Written by a process in which SudachiPy cannot be imported. A fresh process: bila_sim loads the
+    Japanese tokenizer once per process, so hiding the module here would not undo an earlier load."""
+    code = "\n".join([
+        "import sys",
+        "sys.modules['sudachipy'] = None  # makes `import sudachipy` fail",
+        "from pathlib import Path",
+        "from bila_sim.data.card import write_card",
+        f"write_card(Path({str(data_dir)!r}), Path({str(tmp_path / 'plain.md')!r}))",
+    ])
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
     row = _language_row((tmp_path / "plain.md").read_text(encoding="utf-8"), "ja")
     assert row[4] == "characters" and "not tokenized" in row[-1]
 

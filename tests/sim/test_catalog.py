@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from bila_sim import catalog
 from bila_sim.errors import UnknownNameError
+from bila_sim.world import catalog
 
 PAPER_OBJECTS = {
     "plastic_bottle", "apple", "ketchup_container", "wooden_toy_car", "rubiks_cube", "teddy_bear",

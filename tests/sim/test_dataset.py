@@ -9,16 +9,25 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
-from bila_sim.captions import mentioned_objects, required
-from bila_sim.config import GeneratorConfig, load_config
-from bila_sim.dataset import DatasetDir, DatasetError, ShardReader
-from bila_sim.errors import ConfigError
-from bila_sim.events import Outcome, is_collision
-from bila_sim.generate import generate
-from bila_sim.validate import validate
+from bila_sim.config import GeneratorConfig, config_from_dict, load_config
+from bila_sim.data import EpisodeRecord, InstanceRecord
+from bila_sim.data.generate import encode_episode, episode_rng, generate
+from bila_sim.data.replay import replay_frames
+from bila_sim.data.schema import depth_from_mm, depth_to_mm
+from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
+from bila_sim.data.validate import validate
+from bila_sim.episode.run import run_episode
+from bila_sim.errors import BilaError, ConfigError
+from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, is_collision
+from bila_sim.language import Caption
+from bila_sim.language.grammar import required
+from bila_sim.language.parse import mentioned_objects
+from bila_sim.viz.fonts import japanese_font
+from bila_sim.viz.sheet import episode_sheet
 
 SMALL = dataclasses.replace(GeneratorConfig(), dataset=dataclasses.replace(GeneratorConfig().dataset, shard_size=4))
 
@@ -112,22 +121,22 @@ def test_every_caption_is_grounded_in_its_events(grounding_set):
     for shard in data.manifest["shards"]:
         with ShardReader(grounding_set / shard["file"]) as reader:
             for row in range(len(reader)):
-                e = reader.episode(row)
+                e = reader.record(row)
                 total += 1
-                oc = e["outcomes"]
-                outcomes = [Outcome(*o) for o in zip(oc["kind"], oc["subject"], oc["object"], oc["step"],
-                                                     oc["cause"], strict=True)]
-                assert e["collision"] == is_collision(outcomes)
-                collisions += e["collision"]
-                names = dict(zip(e["instances"]["id"], e["instances"]["name"], strict=True))
-                for lang, text, stated in zip(e["captions"]["lang"], e["captions"]["text"],
-                                              e["captions"]["stated"], strict=True):
+                outcomes = list(e.outcomes)
+                assert reader.outcomes(row) == e.outcomes and reader.instances(row) == e.instances
+                assert e.collision == is_collision(outcomes)
+                collisions += e.collision
+                names = e.names
+                assert names[TARGET_ID] == e.target
+                for caption in e.captions:
+                    text, stated = caption.text, caption.stated
                     assert set(stated) <= set(range(len(outcomes))), text
                     assert required(outcomes) <= set(stated), text
-                    involved = {names[e["target"] and 4]} | {
+                    involved = {names[TARGET_ID]} | {
                         names[i] for k in stated for i in (outcomes[k].subject, outcomes[k].object) if i >= 4}
-                    assert mentioned_objects(text, lang) <= involved, (text, involved)
-                    if not e["collision"]:
+                    assert mentioned_objects(text, caption.lang) <= involved, (text, involved)
+                    if not e.collision:
                         assert not any(outcomes[k].kind in ("hit", "lands_on") for k in stated)
     assert total >= 190 and 0.2 < collisions / total < 0.9
 
@@ -186,14 +195,101 @@ def test_show_writes_a_sheet(dataset, tmp_path):
     assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_episode_sheet_draws_a_record_with_its_replayed_frames(dataset, tmp_path):
+    data = DatasetDir(dataset)
+    k = data.splits()["caption"]["train"][0]
+    record = data.record(k)
+    steps = (record.first_hit_step, record.steps - 1)
+    report, frames = replay_frames(dataset, k, steps)
+    assert report.agrees and sorted(frames) == sorted(steps) and frames[steps[0]].shape == record.rgb.shape
+    assert not np.array_equal(frames[steps[0]], record.rgb)  # the hand is in view at the first hit
+    episode_sheet(record, frames, report.agrees, tmp_path / "sheet.png")
+    image = cv2.imread(str(tmp_path / "sheet.png"))
+    assert image.shape == (1100, 1300, 3) and image.std() > 20
+    with pytest.raises(BilaError, match="does not exist"):
+        episode_sheet(record, frames, report.agrees, tmp_path / "no" / "sheet.png")
+    font = japanese_font()  # the captions' Japanese is drawn with the font japanize-matplotlib ships
+    assert font is not None and Path(font.get_file()).name == "ipaexg.ttf"
+
+
 def test_episode_out_of_range_is_a_clear_error(dataset):
     done = _cli("replay", str(dataset), "--episode", "999")
     assert done.returncode == 2 and "out of range" in done.stderr
 
 
-def test_depth_is_stored_in_millimetres(dataset):
-    e = DatasetDir(dataset).episode(DatasetDir(dataset).splits()["cam"]["train"][0])
-    assert e["depth"].dtype == np.uint16 and 300 < np.median(e["depth"]) < 3000
+def test_depth_is_stored_in_millimetres_and_read_back_in_metres(dataset):
+    data = DatasetDir(dataset)
+    k = data.splits()["cam"]["train"][0]
+    path, row = data.locate(k)
+    with ShardReader(path) as reader:
+        stored, stored_target = reader.file["depth"][row], reader.file["target_depth"][row]
+        record = reader.record(row)
+    assert stored.dtype == np.uint16 and 300 < np.median(stored) < 3000
+    for metres, mm in ((record.depth, stored), (record.target_depth, stored_target)):
+        assert metres.dtype == np.float32 and np.array_equal(metres, depth_from_mm(mm))
+        hit = mm > 0
+        assert np.allclose(metres[hit], mm[hit] / 1000.0) and np.isinf(metres[~hit]).all()  # inf: nothing hit
+        assert np.array_equal(depth_to_mm(metres), mm)
+    again = data.record(k)
+    assert again.index == record.index == k and np.array_equal(again.depth, record.depth)
+
+
+def test_a_stored_episode_is_a_typed_record(dataset):
+    data = DatasetDir(dataset)
+    k = data.splits()["caption"]["train"][0]
+    e = data.record(k)
+    size = e.rgb.shape[0]
+    assert isinstance(e, EpisodeRecord) and e.index == k and e.collision is True
+    assert e.rgb.shape == e.target_rgb.shape == (size, size, 3) and e.rgb.dtype == np.uint8
+    assert e.segmentation.dtype == e.placement_map.dtype == np.uint8 and set(np.unique(e.placement_map)) <= {0, 255}
+    assert e.attention.dtype == np.float32 and 0.0 <= e.attention.min() and e.attention.max() <= 1.0
+    assert e.attention.max() > 0  # the geometric map saw the obstacles
+    assert e.placement.shape == (4,) and e.placement_pixel.shape == (2,) and e.placement_mode in ("low", "high")
+    assert e.head_intrinsics.shape == (3, 3) and e.head_extrinsics.shape == (4, 4)
+    assert all(isinstance(i, InstanceRecord) for i in e.instances)
+    assert [i.id for i in e.instances] == list(range(1, len(e.instances) + 1))
+    assert [i.role for i in e.instances[:4]] == ["destination", "hand", "forearm", "target"]
+    assert e.names[1] == e.destination and e.names[TARGET_ID] == e.target
+    assert [i.id for i in e.obstacles] == list(range(FIRST_OBSTACLE_ID, FIRST_OBSTACLE_ID + e.n_obstacles))
+    for inst in e.instances:
+        seen = e.segmentation == inst.id
+        assert inst.pixels == int(seen.sum())
+        if inst.box is None:
+            assert inst.pixels == 0
+        else:  # x1, y1, x2, y2 (exclusive) around the instance's pixels
+            ys, xs = np.nonzero(seen)
+            assert inst.box == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+    assert e.events and all(isinstance(x, ContactEvent) and x.a < x.b and x.onset <= x.offset for x in e.events)
+    assert e.outcomes and all(isinstance(o, Outcome) for o in e.outcomes) and is_collision(e.outcomes)
+    assert all(isinstance(c, Caption) for c in e.captions) and [c.lang for c in e.captions] == ["en"] * 5 + ["ja"] * 5
+    assert e.texts("en") == [c.text for c in e.captions[:5]] and e.texts("ja") == [c.text for c in e.captions[5:]]
+    assert 0 <= e.release_step < e.steps and e.first_hit_step == min(o.step for o in e.outcomes if o.kind == "hit")
+    assert "<mujoco" in e.model_xml and e.initial_qpos.dtype == np.float64
+
+
+def test_an_episode_run_again_encodes_to_its_stored_bytes(dataset):
+    """`encode_episode` of episode k run live from (seed, k) has the checksum the shard stores."""
+    data = DatasetDir(dataset)
+    config = config_from_dict(data.manifest["config"])
+    k = data.splits()["caption"]["train"][0]
+    episode = run_episode(k, episode_rng(data.seed, k), config.scene, config.policy, config.motion,
+                          config.attention.provider_instance(), config.dataset.captions_per_episode)
+    encoded = encode_episode(episode)
+    path, row = data.locate(k)
+    with ShardReader(path) as reader:
+        stored = reader.encoded(row)
+        assert encoded.strings["sha256"] == reader.column("sha256")[row] == stored.digest()
+    assert encoded.digest() == stored.digest()
+    assert list(episode.outcomes) == list(data.record(k).outcomes)
+
+
+def test_depth_conversion_rounds_to_millimetres_and_keeps_nothing_hit():
+    depth = np.array([[0.3004, 1.2346, np.inf], [65.535, 65.6, np.nan]], np.float32)
+    mm = depth_to_mm(depth)
+    assert mm.dtype == np.uint16 and mm.tolist() == [[300, 1235, 0], [65535, 0, 0]]  # 0: nothing (in range) hit
+    back = depth_from_mm(mm)
+    assert back.dtype == np.float32 and np.allclose(back[0, :2], [0.3, 1.235]) and back[1, 0] == np.float32(65.535)
+    assert np.isinf(back[0, 2]) and np.isinf(back[1, 1:]).all()
 
 
 def test_parts_made_apart_and_gathered_equal_one_run(dataset, tmp_path):
@@ -225,8 +321,8 @@ def test_generating_after_rendering_in_the_same_process_does_not_hang(tmp_path):
     script.write_text("\n".join([
         "import sys",
         "from bila_sim.config import GeneratorConfig",
-        "from bila_sim.generate import generate",
-        "from bila_sim.scene import make_scene",
+        "from bila_sim.data.generate import generate",
+        "from bila_sim.world.scene import make_scene",
         "if __name__ == '__main__':",
         "    scene = make_scene(0, destination='desk')",
         "    scene.observe()",

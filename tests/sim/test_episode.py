@@ -4,10 +4,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from bila_sim.episode import MotionOptions, act, approach_path
-from bila_sim.events import DESTINATION_ID, TARGET_ID
-from bila_sim.policy import Plan
-from bila_sim.scene import make_scene
+from bila_sim.episode.policy import Plan
+from bila_sim.episode.run import MotionOptions, act, approach_path
+from bila_sim.facts import DESTINATION_ID, TARGET_ID
+from bila_sim.world.scene import make_scene
 
 MOTION = MotionOptions()
 PUSH = MotionOptions(release_on_contact=False)

@@ -6,10 +6,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bila_sim import catalog
 from bila_sim.errors import SceneSamplingError
-from bila_sim.furniture import destination_surfaces
-from bila_sim.layout import GAP, corners, rectangles_overlap, sample_layout
+from bila_sim.world import catalog
+from bila_sim.world.furniture import destination_surfaces
+from bila_sim.world.layout import GAP, corners, rectangles_overlap, sample_layout
 
 
 def test_rectangle_overlap():

@@ -1,14 +1,17 @@
 """Rendering under EGL: real pixels, and depth, segmentation and the camera model agree."""
 
+import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from bila_sim import catalog
-from bila_sim.physics import VISUAL_GROUP
-from bila_sim.scene import make_scene
+import bila_sim
+from bila_sim.viz import colorize_depth, colorize_segmentation
+from bila_sim.world import catalog
+from bila_sim.world.physics import VISUAL_GROUP
+from bila_sim.world.scene import make_scene
 
 
 def _surface_point(scene, body: str) -> np.ndarray:
@@ -84,9 +87,25 @@ def test_intrinsics_and_extrinsics_are_consistent():
     assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
 
 
-def test_import_starts_no_gl_and_no_torch():
-    """Importing and building a scene leaves rendering (and its GL context) unloaded."""
-    code = ("import sys, bila_sim; bila_sim.make_scene(0);"
-            "print(any(m in sys.modules for m in ('torch', 'bila_sim.render')))")
+def test_observation_strip_shows_the_four_views_side_by_side():
+    """`bila_sim.observation_strip` (what a notebook shows of ``scene.observe()``)."""
+    scene = make_scene(0, destination="desk")
+    obs = scene.observe()
+    scene.close()
+    strip = bila_sim.observation_strip(obs)
+    assert strip.shape == (224, 4 * 224, 3) and strip.dtype == np.uint8
+    rgb, depth, segmentation, target = np.split(strip, 4, axis=1)
+    assert np.array_equal(rgb, obs.rgb) and np.array_equal(target, obs.target_rgb)
+    assert np.array_equal(segmentation, colorize_segmentation(obs.segmentation))
+    assert np.array_equal(depth, colorize_depth(obs.depth)) and depth.std() > 10
+
+
+def test_building_a_scene_starts_no_gl_and_no_torch():
+    """Importing bila_sim and building a scene leave the GL context unstarted (and torch unloaded); the
+    first observation starts it. (The render module itself is imported with the package; it makes its
+    one GL context on first use, never at import.)"""
+    code = ("import json, sys, bila_sim; from bila_sim.world import render; scene = bila_sim.make_scene(0);"
+            "built = [render.has_gl_context(), 'torch' in sys.modules]; scene.observe();"
+            "print(json.dumps([built, render.has_gl_context()]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert json.loads(out.stdout) == [[False, False], True]

@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from bila_sim import catalog
 from bila_sim.errors import ConfigError, SceneSamplingError, UnknownNameError
-from bila_sim.scene import SceneOptions, make_scene, sample_scene
+from bila_sim.world import catalog
+from bila_sim.world.scene import SceneOptions, make_scene, sample_scene
 
 
 @pytest.fixture(scope="module", params=[d.name for d in catalog.DESTINATIONS])
