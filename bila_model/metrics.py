@@ -95,23 +95,23 @@ def _check_inputs(predictions: Mapping[str, str], truth: Mapping[str, object], w
     """
     for key, text in predictions.items():
         if key not in truth:
-            raise ValueError(f"prediction {key!r} has no {what}")
+            raise ConfigError(f"prediction {key!r} has no {what}")
         if not isinstance(text, str) or not text.strip():
-            raise ValueError(f"prediction {key!r} is empty (got {text!r}); every item needs a sentence")
+            raise ConfigError(f"prediction {key!r} is empty (got {text!r}); every item needs a sentence")
     for key in truth:
         if key not in predictions:
-            raise ValueError(f"{what} {key!r} has no prediction")
+            raise ConfigError(f"{what} {key!r} has no prediction")
 
 
 def _check_references(references: Mapping[str, Sequence[str]]) -> None:
     """At least one non-empty reference per key, and a list of them, not one bare string."""
     for key, refs in references.items():
         if isinstance(refs, str):
-            raise ValueError(f"references of {key!r} must be a list of sentences, not one string")
+            raise ConfigError(f"references of {key!r} must be a list of sentences, not one string")
         if not refs:
-            raise ValueError(f"item {key!r} has no reference; every item needs at least one")
+            raise ConfigError(f"item {key!r} has no reference; every item needs at least one")
         if not all(isinstance(r, str) and r.strip() for r in refs):
-            raise ValueError(f"item {key!r} has an empty reference")
+            raise ConfigError(f"item {key!r} has an empty reference")
 
 
 # ---- tokenisation ---------------------------------------------------------------------------

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bila_model.metrics import COLLISION_KINDS, LANGS, MAJOR_STATES, GroundTruth, predicted_kinds, primary_object
-from bila_sim import DatasetDir, DatasetError
+from bila_sim import ConfigError, DatasetDir, DatasetError
 from bila_sim.data import ShardReader
 from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, TARGET_ID, Outcome, is_collision
 from bila_sim.language import display_name, mentioned_objects, required
@@ -238,9 +238,9 @@ def _over_under(prediction: str, lang: str, truth: GroundTruth, kinds: set[str],
 def categorize(prediction: str, truth: GroundTruth, lang: str = "en") -> tuple[str, str]:
     """(category, reason) of one predicted sentence against its episode's record; see the module doc."""
     if lang not in LANGS:
-        raise ValueError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
+        raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
     if truth.collision != is_collision(truth.outcomes):
-        raise ValueError(f"the ground truth says collision={truth.collision} but its outcomes say "
+        raise ConfigError(f"the ground truth says collision={truth.collision} but its outcomes say "
                          f"{is_collision(truth.outcomes)}; build it from one episode's record (`ground_truth`)")
     kinds = predicted_kinds(prediction, lang)
     mentioned = mentioned_objects(prediction, lang)
@@ -263,22 +263,22 @@ def _check_predictions(predictions: Sequence[Mapping], cider: Mapping[int, float
                        truth: Mapping[int, GroundTruth], n: int) -> None:
     """Refuse input that would make the selection silently wrong, naming the first bad episode."""
     if n < 1:
-        raise ValueError(f"n must be at least 1 (got {n}): it is how many lowest CIDEr-D episodes to analyse")
+        raise ConfigError(f"n must be at least 1 (got {n}): it is how many lowest CIDEr-D episodes to analyse")
     if len(predictions) < n:
-        raise ValueError(f"n={n} but there are only {len(predictions)} predictions; pass n <= {len(predictions)}")
+        raise ConfigError(f"n={n} but there are only {len(predictions)} predictions; pass n <= {len(predictions)}")
     seen: set[int] = set()
     for p in predictions:
         if not {"episode", "prediction", "references"} <= set(p):
-            raise ValueError(f"prediction {p!r} lacks 'episode', 'prediction' or 'references'; "
+            raise ConfigError(f"prediction {p!r} lacks 'episode', 'prediction' or 'references'; "
                              "pass the rows of a predictions-SPLIT-beamB.json file")
         k = int(p["episode"])
         if k in seen:
-            raise ValueError(f"episode {k} has two predictions; pass each episode once")
+            raise ConfigError(f"episode {k} has two predictions; pass each episode once")
         seen.add(k)
         if k not in cider:
-            raise ValueError(f"episode {k} has no CIDEr-D score; pass the per_item CIDEr-D of the same split")
+            raise ConfigError(f"episode {k} has no CIDEr-D score; pass the per_item CIDEr-D of the same split")
         if k not in truth:
-            raise ValueError(f"episode {k} has no ground truth; load it from the dataset the run was evaluated on")
+            raise ConfigError(f"episode {k} has no ground truth; load it from the dataset the run was evaluated on")
 
 
 def error_analysis(predictions: Sequence[Mapping], cider: Mapping[int, float], truth: Mapping[int, GroundTruth],
@@ -306,7 +306,7 @@ def read_predictions(run: str | Path, name: str = "test-beam1") -> tuple[list[di
     paths = [run / f"{kind}-{name}.json" for kind in ("predictions", "metrics")]
     for path in paths:
         if not path.exists():
-            raise ValueError(f"{path} does not exist: evaluate the run first (`bila-model evaluate --run {run}`)")
+            raise ConfigError(f"{path} does not exist: evaluate the run first (`bila-model evaluate --run {run}`)")
     predictions = json.loads(paths[0].read_text(encoding="utf-8"))
     per_item = json.loads(paths[1].read_text(encoding="utf-8"))["per_item"]["CIDEr-D"]
     return predictions, {int(k): float(v) for k, v in per_item.items()}
@@ -318,7 +318,7 @@ def run_error_analysis(run: str | Path, name: str = "test-beam1", n: int = 50,
     truth of its dataset (``data_dir``, default the one in the run's config) and its caption language."""
     path = Path(run) / "config.json"
     if not path.exists():
-        raise ValueError(f"{run} is not a run folder (no config.json); pass a captioner run that was evaluated")
+        raise ConfigError(f"{run} is not a run folder (no config.json); pass a captioner run that was evaluated")
     config = json.loads(path.read_text(encoding="utf-8"))
     predictions, cider = read_predictions(run, name)
     truth = load_ground_truth(data_dir or config["data"], [int(p["episode"]) for p in predictions])
@@ -357,7 +357,7 @@ def write_error_analysis(analysis: ErrorAnalysis, out_dir: str | Path) -> Path:
     """Write ``error_analysis.md`` into ``out_dir`` (an existing folder); returns its path."""
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
-        raise ValueError(f"{out_dir} is not a folder; create it first")
+        raise ConfigError(f"{out_dir} is not a folder; create it first")
     path = out_dir / "error_analysis.md"
     path.write_text(error_analysis_markdown(analysis), encoding="utf-8")
     return path

@@ -31,7 +31,7 @@ from bila_model.data import image_tensors, load_arrays
 from bila_model.experiments.analysis import read_predictions
 from bila_model.inference import CaptionResult
 from bila_model.runs import load_cam
-from bila_sim import DatasetDir, EpisodeRecord
+from bila_sim import ConfigError, DatasetDir, DatasetError, EpisodeRecord
 from bila_sim.data import replay_frames
 from bila_sim.language import display_name
 from bila_sim.viz import japanese_font
@@ -62,7 +62,7 @@ def collision_frame(data_dir: str | Path, episode: int) -> tuple[np.ndarray, str
     step = hit if hit >= 0 else stored.steps - 1
     report, frames = replay_frames(data_dir, episode, [step])
     if step not in frames:
-        raise RuntimeError(f"the replay of episode {episode} never reached step {step}; "
+        raise DatasetError(f"the replay of episode {episode} never reached step {step}; "
                            f"check it with `bila-sim replay {data_dir} --episode {episode}`")
     title = f"first collision (step {hit})" if hit >= 0 else f"no collision: final frame (step {step})"
     return frames[step], title if report.agrees else title + ", replay DIFFERS from the record"
@@ -124,7 +124,7 @@ def _layout(entries: list[tuple[str, str]]) -> tuple[float, list[tuple[int, str,
         if len(lines) * size * LINE_SPACING <= height_pt:
             return size, lines
         size -= 0.5
-    raise ValueError(f"the sentences and references do not fit one figure even at {MIN_FONT} pt; "
+    raise ConfigError(f"the sentences and references do not fit one figure even at {MIN_FONT} pt; "
                      "pass fewer references or shorter sentences")
 
 
@@ -162,11 +162,11 @@ def qualitative_figure(data_dir: str | Path, episode: int, cam_run: str | Path, 
     frame, the CAM attention, then ``sentences`` (method name -> sentence) and ``references``."""
     out_png = Path(out_png)
     if not out_png.parent.is_dir():
-        raise ValueError(f"cannot write {out_png}: folder {out_png.parent} does not exist; create it first")
+        raise ConfigError(f"cannot write {out_png}: folder {out_png.parent} does not exist; create it first")
     if not sentences:
-        raise ValueError("no sentences: pass at least one {method name: sentence}")
+        raise ConfigError("no sentences: pass at least one {method name: sentence}")
     if isinstance(references, str):
-        raise ValueError("references must be a list of sentences, not one string")
+        raise ConfigError("references must be a list of sentences, not one string")
     size, lines = _layout([*sentences.items(), *((f"reference {i}", r) for i, r in enumerate(references, 1))])
     stored = DatasetDir(data_dir).record(episode)
     frame, frame_title = collision_frame(data_dir, episode)
@@ -196,14 +196,14 @@ def margins(scores: Mapping[str, Mapping[int, float]], full: str) -> dict[int, f
     """Per episode, method ``full``'s CIDEr-D minus the best other method's. ``scores``: method -> episode
     id -> per-item CIDEr-D, every method scored on the same episodes (a paired comparison)."""
     if full not in scores:
-        raise ValueError(f"the full model {full!r} has no scores; methods are: {', '.join(scores)}")
+        raise ConfigError(f"the full model {full!r} has no scores; methods are: {', '.join(scores)}")
     baselines = [m for m in scores if m != full]
     if not baselines:
-        raise ValueError("only the full model is given; pass at least one baseline to compare with")
+        raise ConfigError("only the full model is given; pass at least one baseline to compare with")
     episodes = set(scores[full])
     for m in baselines:
         if set(scores[m]) != episodes:
-            raise ValueError(f"{m!r} and {full!r} were scored on different episodes; evaluate both on one split")
+            raise ConfigError(f"{m!r} and {full!r} were scored on different episodes; evaluate both on one split")
     return {k: scores[full][k] - max(scores[m][k] for m in baselines) for k in sorted(episodes)}
 
 
@@ -212,7 +212,7 @@ def pick_episodes(scores: Mapping[str, Mapping[int, float]], full: str, n_best: 
     """The ``n_best`` episodes where method ``full`` beats the other methods by the most CIDEr-D (`margins`),
     then the ``n_worst`` others where it loses the most; ties by episode id."""
     if n_best < 0 or n_worst < 0 or n_best + n_worst < 1:
-        raise ValueError(f"n_best={n_best}, n_worst={n_worst}: pass non-negative counts, at least one figure")
+        raise ConfigError(f"n_best={n_best}, n_worst={n_worst}: pass non-negative counts, at least one figure")
     margin = margins(scores, full)
     best = sorted(margin, key=lambda k: (-margin[k], k))[:n_best]
     worst = [k for k in sorted(margin, key=lambda k: (margin[k], k)) if k not in best][:n_worst]
@@ -232,7 +232,7 @@ def figures_for_runs(data_dir: str | Path, cam_run: str | Path, runs: Mapping[st
     """
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
-        raise ValueError(f"{out_dir} is not a folder; create it first")
+        raise ConfigError(f"{out_dir} is not a folder; create it first")
     names = {m: name for m in runs} if isinstance(name, str) else dict(name)
     read = {m: read_predictions(run, names[m]) for m, run in runs.items()}
     scores = {m: cider for m, (_, cider) in read.items()}
@@ -242,7 +242,7 @@ def figures_for_runs(data_dir: str | Path, cam_run: str | Path, runs: Mapping[st
         margin = margins(scores, full)
         missing = [k for k in episodes if k not in margin]
         if missing:
-            raise ValueError(f"episode {missing[0]} is not in the {names[full]} predictions of {full!r}; "
+            raise ConfigError(f"episode {missing[0]} is not in the {names[full]} predictions of {full!r}; "
                              "pick episodes of that split")
         picks = [Pick(k, margin[k], "asked for") for k in episodes]
     rows = {m: {int(p["episode"]): p for p in predictions} for m, (predictions, _) in read.items()}
