@@ -5,9 +5,10 @@ where it stopped (re-run the same command):
 
 1. Train: every trained method x seed, ``jobs`` at a time, one thread each
    (on a small CPU two one-thread jobs train ~1.5x faster than one two-thread
-   job). ``nnfcm-no-nncm`` trains exactly what ``nnfcm`` trains (only its
-   decoding differs), so it is NNFCM's weights decoded with lambda = 0: the
-   ablation isolates the NNCM.
+   job); or, with ``ray``, as Ray tasks across a cluster (`_RayJobs`).
+   ``nnfcm-no-nncm`` trains exactly what ``nnfcm`` trains (only its decoding
+   differs), so it is NNFCM's weights decoded with lambda = 0: the ablation
+   isolates the NNCM.
 2. Sweep on the validation split only: the NNCM's lambda x temperature x beam,
    then k, on the first seed's NNFCM (``sweep-knn.json``, which needs only that
    run), then greedy vs beam 3 for every method on its first-seed run (``sweep.json``).
@@ -29,10 +30,11 @@ import json
 import os
 import platform
 import signal
+import socket
 import subprocess
 import threading
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -47,7 +49,7 @@ from bila_model.models import KNN_METHODS, METHODS, encode_batch
 from bila_model.models.decode import DecodeOptions
 from bila_model.runs import finished_run, load_captioner
 from bila_model.train import TrainOptions, train_captioner
-from bila_sim import ConfigError
+from bila_sim import ConfigError, MissingDependencyError
 
 LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-cam": "NNFCM w/o CAM",
           "rfcm": "RFCM", "sat": "SAT"}
@@ -75,6 +77,9 @@ class TableSpec:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)  # one run per method and seed
     epochs: int = TrainOptions.epochs  # most epochs per run
     jobs: int = 2  # runs trained at once, one thread each
+    ray: str | None = None
+    """Run the training and test-decoding jobs as Ray tasks: ``"local"`` on a new local instance of
+    ``jobs`` CPUs, else on the cluster at this address (``host:port``, ``auto``, ``ray://host:10001``)."""
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
@@ -109,27 +114,127 @@ def _interrupt(signum: int, frame) -> None:
 
 
 @contextmanager
-def _pool(spec: TableSpec) -> Iterator[ProcessPoolExecutor]:
-    """``jobs`` one-thread worker processes that stop with the table. Ctrl-C reaches the whole process
-    group, but SIGTERM (``kill``, a cluster scheduler's time limit) reaches only this process: it is
-    turned into the same interrupt, and the running jobs are terminated rather than left to train on
-    as orphans. Their runs resume from the last finished epoch."""
+def _pool(spec: TableSpec) -> Iterator[ProcessPoolExecutor | _RayJobs]:
+    """``jobs`` one-thread worker processes that stop with the table (or, with ``spec.ray``, `_RayJobs`).
+    Ctrl-C reaches the whole process group, but SIGTERM (``kill``, a cluster scheduler's time limit)
+    reaches only this process: it is turned into the same interrupt, and the running jobs are
+    terminated rather than left to train on as orphans. Their runs resume from the last finished epoch."""
+    if spec.ray is not None:
+        with _ray_pool(spec) as pool:
+            yield pool
+        return
     pool = ProcessPoolExecutor(spec.jobs, mp_context=get_context("spawn"), initializer=_one_thread)
+    with _sigterm_interrupts():
+        try:
+            yield pool
+        except BaseException:
+            # ProcessPoolExecutor (Python < 3.14) cannot terminate running jobs: stop its processes.
+            for process in list(pool._processes.values()):
+                process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        else:
+            pool.shutdown()
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
     in_main = threading.current_thread() is threading.main_thread()  # signal handlers live only there
     previous = signal.signal(signal.SIGTERM, _interrupt) if in_main else None
     try:
-        yield pool
-    except BaseException:
-        # ProcessPoolExecutor (Python < 3.14) cannot terminate running jobs: stop its processes.
-        for process in list(pool._processes.values()):
-            process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    else:
-        pool.shutdown()
+        yield
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+def _ray_job(fn, *args):
+    """A table job in a Ray worker: one torch thread, as in the local pool."""
+    _one_thread()
+    return fn(*args)
+
+
+class _RayJobs:
+    """The table's jobs as Ray tasks, behind `ProcessPoolExecutor.submit`'s interface (a `Future` per job,
+    so `train_all` and `test_all` are the same code for both). Each task asks for one GPU when the
+    cluster has GPUs, else for one CPU; Ray retries a task whose worker died, and the job resumes its run
+    from the last finished epoch. The jobs read the dataset and CAM and write the run folders at the
+    same paths on every node: a cluster needs them on shared storage (the spec's paths are made
+    absolute first, so a worker's working folder does not matter). The sweep, the diagnosis and the
+    figures stay in this process, as without Ray; every stage caches and resumes as before."""
+
+    def __init__(self, ray, spec: TableSpec) -> None:
+        self.ray, self.refs = ray, []
+        gpus = ray.cluster_resources().get("GPU", 0) >= 1
+        self.resources = {"num_gpus": 1} if gpus else {"num_cpus": 1}
+        self.task = ray.remote(_ray_job).options(**self.resources, max_retries=2,
+                                                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+        self.spec = dataclasses.replace(spec, **{k: str(Path(getattr(spec, k)).resolve())
+                                                 for k in ("data", "cam", "runs", "out")})
+
+    def submit(self, fn, *args) -> Future:
+        args = tuple(self.spec if isinstance(a, TableSpec) else a for a in args)
+        ref = self.task.remote(fn, *args)
+        self.refs.append(ref)
+        future: Future = Future()
+
+        def settle(done: Future) -> None:
+            try:
+                future.set_result(done.result())
+            except self.ray.exceptions.RayTaskError as error:  # the job raised: raise that, as the local pool
+                future.set_exception(error.cause if isinstance(error.cause, BaseException) else error)
+            except BaseException as error:  # noqa: BLE001 - handed on to whoever waits for the job
+                future.set_exception(error)
+
+        ref.future().add_done_callback(settle)
+        return future
+
+    def cancel(self) -> None:
+        for ref in self.refs:
+            self.ray.cancel(ref, force=True)
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse a ``host:port`` (or ``ray://host:port``) nobody listens on at once (Ray would wait minutes).
+    The same check as bila_sim's generation on Ray, which keeps it out of its public API."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if host and port.isdigit():
+        try:
+            socket.create_connection((host, int(port)), timeout=10).close()
+        except OSError as error:
+            raise ConfigError(f"--ray {address}: no Ray cluster answers there ({error}); start one with "
+                              "`ray start --head`, or give --ray no address for a local instance") from None
+
+
+@contextmanager
+def _ray_pool(spec: TableSpec) -> Iterator[_RayJobs]:
+    """`_RayJobs` on the Ray this process is connected to, else on ``spec.ray`` (a new local instance
+    for ``"local"``, shut down on leaving); cancelled (their workers killed) if the table stops early."""
+    try:
+        import ray
+    except ImportError:
+        raise MissingDependencyError("--ray needs Ray: pip install -e '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        local = spec.ray in ("", "local")
+        if not local:
+            _check_reachable(spec.ray)
+        try:
+            ray.init(address="local" if local else spec.ray, logging_level="WARNING",
+                     **({"num_cpus": spec.jobs, "include_dashboard": False} if local else {}))
+        except (ConnectionError, ValueError, RuntimeError) as error:
+            raise ConfigError(f"--ray {spec.ray}: cannot connect to a Ray cluster there ({error})") from None
+    try:
+        pool = _RayJobs(ray, spec)
+        with _sigterm_interrupts():
+            try:
+                yield pool
+            except BaseException:
+                pool.cancel()
+                raise
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def train_all(spec: TableSpec) -> None:

@@ -4,22 +4,46 @@ Episode ``k`` always draws from ``SeedSequence(seed, spawn_key=(k,))``, so its
 content depends on (seed, k, config) only, never on the number of workers or
 on which worker ran it. Shard ``s`` holds the accepted episodes of indices
 ``[s * shard_size, (s + 1) * shard_size)``; workers (one process, one GL
-context each) take whole shards, write them under a temporary name and rename
-them when complete. Re-running the same command after an interruption (even
-``kill -9``) skips the shards that exist and redoes the rest, so nothing is
-lost or duplicated. The manifest and splits are written last.
+context each) take whole shards. Re-running the same command after an
+interruption (even ``kill -9``) skips the shards that exist and redoes the
+rest, so nothing is lost or duplicated. The manifest and splits are written last.
+
+Two backends make the shards, with the same code: `make_shard` runs a shard's
+episodes and encodes them, and `bila_sim.data.shards.write_shard` writes the
+HDF5 file (temporary name, fsync, rename), so both give the same bytes.
+
+- The local pool (default): ``workers`` processes of this machine, each
+  writing its shards straight into the output folder.
+- Ray (``ray_address``, ``--ray [ADDRESS]``; `bila_sim.data.ray_backend`):
+  one actor per CPU of the cluster. An actor writes its shard with
+  `write_shard` into a private folder of its own node and returns the bytes;
+  the driver (this process) writes them into the output folder under a
+  temporary name and renames them (`write_bytes_atomic`). So the nodes need no
+  shared filesystem, and a shard file in the output folder is whole whoever
+  made it. Byte identity with the local pool holds where the actors render
+  and simulate as this machine does (same packages, same CPU kind, llvmpipe):
+  a node that renders on a GPU makes other pixels, as it would locally.
+
+``part`` = (i, n) makes only the shards ``s`` with ``s % n == i``: the
+low-level primitive for schedulers without Ray (a SLURM array of n tasks on
+shared storage). The part that finishes and finds every shard of the dataset
+present writes the index itself (atomically; two parts doing so at once write
+the same bytes), so no gather step is left to a person.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
 import queue
+import socket
 import subprocess
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -102,12 +126,17 @@ def provenance() -> dict[str, str]:
                              cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         rev = "unknown"
+    return {**fingerprint(), "python": sys.version.split()[0], "git_revision": rev}
+
+
+def fingerprint() -> dict[str, str]:
+    """The package versions a shard's bytes depend on (`provenance` without python and git): a Ray actor
+    must have the driver's, since its shards carry the driver's provenance."""
     try:
         version = metadata.version("bila")
     except metadata.PackageNotFoundError:  # run from a source tree that is not installed
         version = "unknown"
-    return {"bila": version, "mujoco": mujoco.__version__, "numpy": np.__version__,
-            "h5py": h5py.__version__, "python": sys.version.split()[0], "git_revision": rev}
+    return {"bila": version, "mujoco": mujoco.__version__, "numpy": np.__version__, "h5py": h5py.__version__}
 
 
 @dataclass
@@ -151,13 +180,15 @@ def _init_worker(progress: mp.Queue) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def _run_shard(job: _Job) -> ShardStats:
-    """Run the episodes of one shard and write it (in a worker process)."""
+def make_shard(job: _Job, tick: Callable[[int], None] | None = None
+               ) -> tuple[list[EncodedEpisode], dict[str, object], ShardStats]:
+    """Run the episodes of one shard: the encoded episodes, the shard's attributes and its stats (what
+    `write_shard` writes; both backends call this). ``tick(n)`` is called after the n-th attempt."""
     cfg = job.config
     provider = cfg.attention.provider_instance()
     encoded, rejected, stats = [], [], ShardStats(attempts=job.count)
     outcomes: Counter = Counter()
-    for index in range(job.first, job.first + job.count):
+    for done, index in enumerate(range(job.first, job.first + job.count), 1):
         try:
             episode = run_episode(index, episode_rng(job.seed, index), cfg.scene, cfg.policy, cfg.motion,
                                   provider, cfg.dataset.captions_per_episode)
@@ -169,15 +200,54 @@ def _run_shard(job: _Job) -> ShardStats:
             encoded.append(encode_episode(episode))
             stats.collisions += episode.collision
             outcomes.update(o.kind for o in episode.outcomes)
-        if _PROGRESS is not None:
-            _PROGRESS.put(1)
+        if tick is not None:
+            tick(done)
     stats.episodes = len(encoded)
     stats.rejected = dict(Counter(r["reason"] for r in rejected))
     stats.outcomes = dict(sorted(outcomes.items()))
     attrs = {**job.attrs, "shard_index": job.shard, "first_index": job.first, "attempts": job.count,
              "rejected": json.dumps(rejected), "stats": json.dumps(stats.__dict__, sort_keys=True)}
-    write_shard(Path(job.out) / shard_name(job.shard), encoded, attrs, cfg.scene.image_size)
+    return encoded, attrs, stats
+
+
+def _tick_local(done: int) -> None:
+    if _PROGRESS is not None:
+        _PROGRESS.put(1)
+
+
+def _run_shard(job: _Job) -> ShardStats:
+    """Run the episodes of one shard and write it into the output folder (a local pool worker)."""
+    encoded, attrs, stats = make_shard(job, _tick_local)
+    write_shard(Path(job.out) / shard_name(job.shard), encoded, attrs, job.config.scene.image_size)
     return stats
+
+
+def shard_bytes(job: _Job, workdir: Path, tick: Callable[[int], None] | None = None
+                ) -> tuple[ShardStats, bytes, str]:
+    """Make one shard and return its file's bytes (and their sha256): a Ray actor's job. The file is
+    written by `write_shard` into ``workdir`` (the actor's own folder), read back and removed."""
+    encoded, attrs, stats = make_shard(job, tick)
+    path = workdir / shard_name(job.shard)
+    write_shard(path, encoded, attrs, job.config.scene.image_size)
+    try:
+        data = path.read_bytes()
+    finally:
+        path.unlink()
+    return stats, data, hashlib.sha256(data).hexdigest()
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` as `write_shard` does: a temporary name, fsync, rename."""
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _existing_stats(path: Path, job: _Job) -> ShardStats | None:
@@ -200,6 +270,10 @@ class Summary:
     seconds: float
     generated: int
     splits: dict[str, dict[str, int]]
+    missing: list[str] = field(default_factory=list)
+    """With ``part``: the dataset's shards not (yet) in the folder; none when this part wrote the index."""
+    notes: list[str] = field(default_factory=list)
+    """Backend lines (Ray: actors, nodes, restarts), after the summary's own."""
 
     def lines(self) -> list[str]:
         s = self.stats
@@ -212,43 +286,56 @@ class Summary:
                f"speed: {speed:.2f} episodes/s ({self.generated} run now in {self.seconds:.0f} s)"]
         out += [f"split {name}: " + " / ".join(f"{part} {n}" for part, n in parts.items())
                 for name, parts in self.splits.items()]
-        return out
+        return out + self.notes
 
 
-def generate(out: str | Path, episodes: int, workers: int, seed: int, config: GeneratorConfig,
-             progress: bool = True, part: tuple[int, int] | None = None) -> Summary:
+def generate(out: str | Path, episodes: int, workers: int | None, seed: int, config: GeneratorConfig,
+             progress: bool = True, part: tuple[int, int] | None = None, ray_address: str | None = None) -> Summary:
     """Generate (or finish generating) ``episodes`` episode attempts into folder ``out``.
 
-    With ``part`` = (i, n), only the shards ``s`` with ``s % n == i`` are made and no
-    index is written: n machines each make one part, the shard files are gathered
-    into one folder, and a run without ``part`` there writes the manifest and splits
-    (it finds every shard done). The result is the same bytes as one machine's run.
+    ``workers``: processes of the local pool (None: one per core). With ``ray_address``
+    the shards are made on Ray instead (see the module docstring): ``"local"`` starts
+    a local Ray instance of ``workers`` CPUs, any other address joins that cluster
+    (``host:port``, ``auto``, ``ray://host:10001``), and a process already connected to
+    Ray uses that connection; there ``workers`` caps the actors (None: one per CPU).
+
+    With ``part`` = (i, n), only the shards ``s`` with ``s % n == i`` are made: n
+    machines (or scheduler tasks) each make one part into a folder they share, and
+    the part that finishes and finds every shard of the dataset present writes the
+    manifest and splits (`Summary.missing` lists what it still lacks otherwise).
+    Parts made on separate disks are gathered by copying their shards into one
+    folder and running the same command there, with or without ``--part``: it finds
+    every shard done and writes the index. The result is the same bytes as one
+    machine's run.
     """
     out = Path(out)
     if part is not None and not (part[1] >= 1 and 0 <= part[0] < part[1]):
         raise ConfigError(f"--part {part[0]}/{part[1]}: need I/N with 0 <= I < N")
     if episodes < 1:
         raise ConfigError(f"--episodes {episodes}: need at least one episode")
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise ConfigError(f"--workers {workers}: need at least one worker")
     if seed < 0:
         raise ConfigError(f"--seed {seed}: seeds are non-negative integers")
     if not out.parent.is_dir():
         raise ConfigError(f"cannot write into {out}: folder {out.parent} does not exist; create it first")
     out.mkdir(exist_ok=True)
-    for stale in out.glob("*.tmp-*"):
-        stale.unlink()
     size = config.dataset.shard_size
     attrs = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "seed": seed, "config": config.to_json(),
              "provenance": json.dumps(provenance(), sort_keys=True)}
-    jobs = [_Job(str(out), s, s * size, min(size, episodes - s * size), seed, config, attrs)
-            for s in range((episodes + size - 1) // size)]
-    beyond = [p.name for p in sorted(out.glob("shard-*.h5")) if int(p.stem.split("-")[1]) >= len(jobs)]
+    every = [_Job(str(out), s, s * size, min(size, episodes - s * size), seed, config, attrs)
+             for s in range((episodes + size - 1) // size)]
+    jobs = every if part is None else [j for j in every if j.shard % part[1] == part[0]]
+    # Left-overs of a killed run. A part removes only its own shards' (other parts may be writing
+    # theirs into the same shared folder now); a whole run removes all.
+    stale = out.glob("*.tmp-*") if part is None else (
+        p for j in jobs for p in out.glob(f"{shard_name(j.shard)}.tmp-*"))
+    for path in list(stale):
+        path.unlink(missing_ok=True)
+    beyond = [p.name for p in sorted(out.glob("shard-*.h5")) if int(p.stem.split("-")[1]) >= len(every)]
     if beyond:
         raise ConfigError(f"{out} holds shards beyond --episodes {episodes} (e.g. {beyond[0]}); ask for at least "
                           "as many episodes as before, or use a new --out folder")
-    if part is not None:
-        jobs = [j for j in jobs if j.shard % part[1] == part[0]]
     total, todo = ShardStats(), []
     for job in jobs:
         path = out / shard_name(job.shard)
@@ -259,14 +346,21 @@ def generate(out: str | Path, episodes: int, workers: int, seed: int, config: Ge
             total.add(done)
     start = time.perf_counter()
     attempts = sum(j.count for j in todo)
-    total_stats = _run_jobs(todo, workers, attempts, progress)
+    notes: list[str] = []
+    if ray_address is None:
+        total_stats = _run_jobs(todo, workers or os.cpu_count() or 1, attempts, progress)
+    else:
+        total_stats, notes = _run_jobs_ray(todo, out, workers, attempts, progress, ray_address)
     seconds = time.perf_counter() - start
     total.add(total_stats)
     if part is not None:
-        return Summary(total, seconds, attempts, {})
+        missing = [shard_name(j.shard) for j in every
+                   if not (out / shard_name(j.shard)).exists() or _existing_stats(out / shard_name(j.shard), j) is None]
+        if missing:
+            return Summary(total, seconds, attempts, {}, missing, notes)
     splits = write_index(out, seed, config)
-    return Summary(total, seconds, attempts, {k: {p: len(v) for p, v in parts.items()}
-                                             for k, parts in splits.items()})
+    return Summary(total, seconds, attempts, {k: {p: len(v) for p, v in parts.items()} for k, parts in splits.items()},
+                   notes=notes)
 
 
 def _run_jobs(jobs: list[_Job], workers: int, attempts: int, progress: bool) -> ShardStats:
@@ -294,6 +388,34 @@ def _run_jobs(jobs: list[_Job], workers: int, attempts: int, progress: bool) -> 
             bar.update(ticks.get())
     bar.close()
     return total
+
+
+def _run_jobs_ray(jobs: list[_Job], out: Path, workers: int | None, attempts: int, progress: bool,
+                  address: str) -> tuple[ShardStats, list[str]]:
+    """The shards of ``jobs`` made by Ray actors (`shard_bytes`), written here into ``out``."""
+    from bila_sim.data import ray_backend
+
+    total = ShardStats()
+    if not jobs:
+        return total, []
+    with (ray_backend.connect(address, workers or os.cpu_count() or 1) as ray,
+          ray_backend.ActorPool(ray, min(workers or len(jobs), len(jobs)), fingerprint) as pool):
+        bar = tqdm(total=attempts, unit="ep", disable=not progress, smoothing=0.05)
+
+        def show(done: int) -> None:
+            bar.update(min(done, attempts) - bar.n)
+            bar.set_postfix(collisions=total.collisions, refresh=False)
+
+        for job, (stats, data, digest) in pool.run(shard_bytes, jobs, show):
+            if hashlib.sha256(data).hexdigest() != digest:
+                raise DatasetError(f"{shard_name(job.shard)}: the bytes received differ from the ones its "
+                                   "Ray actor wrote; re-run the same command")
+            write_bytes_atomic(out / shard_name(job.shard), data)
+            total.add(stats)
+        show(attempts)
+        report = pool.report
+    bar.close()
+    return total, [report.line()]
 
 
 def episode_infos(out: Path) -> list[EpisodeInfo]:
@@ -337,6 +459,7 @@ def write_index(out: Path, seed: int, config: GeneratorConfig) -> dict[str, dict
 
 
 def _write_json(path: Path, data: object) -> None:
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    # Host and pid: parts on several machines may write the same index into one shared folder at once.
+    tmp = path.with_name(path.name + f".tmp-{socket.gethostname()}-{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -1,0 +1,70 @@
+"""``bila-model table --ray``: the table's jobs as Ray tasks, on a real local Ray instance of 2 CPUs."""
+
+import os
+import signal
+import time
+
+import pytest
+
+pytest.importorskip("ray", reason="needs bila[ray]")
+
+from bila_model.experiments import table  # noqa: E402
+
+
+def test_the_ray_path_runs_the_same_job_functions_and_hands_back_their_results_and_errors(tmp_path):
+    run = tmp_path / "runs" / "nnfcm-seed0"
+    run.mkdir(parents=True)
+    (run / "best.pt").write_bytes(b"weights")
+    missing = table.TableSpec(str(tmp_path / "no-data"), str(tmp_path / "no-cam"), str(tmp_path / "runs"),
+                              str(tmp_path / "out"), seeds=(0,), epochs=1, ray="local")
+    with pytest.raises(Exception) as local:  # noqa: PT011 - whatever the job raises, the Ray path must raise it too
+        table._train_job(missing, "nnfcm", 0)
+    with table._pool(missing) as pool:
+        assert isinstance(pool, table._RayJobs) and pool.resources == {"num_cpus": 1}
+        pid = pool.submit(os.getpid)
+        weights = pool.submit(table.weights_id, run)
+        failed = pool.submit(table._train_job, missing, "nnfcm", 0)
+        assert pid.result(timeout=120) != os.getpid()  # another process: a Ray worker
+        assert weights.result(timeout=120) == table.weights_id(run)
+        with pytest.raises(type(local.value)) as remote:
+            failed.result(timeout=120)
+    assert str(remote.value) == str(local.value)
+    import ray
+
+    assert not ray.is_initialized()  # the local instance it started is shut down
+
+
+def test_a_terminated_table_cancels_its_ray_tasks():
+    """On a cluster this process joined (here: a local instance it started itself, which the table leaves
+    running), SIGTERM stops the table and cancels its tasks rather than leaving them to train on."""
+    import ray
+
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    try:
+        spec = table.TableSpec("d", "c", "r", "o", jobs=2, ray="auto")
+        handler = signal.getsignal(signal.SIGTERM)  # Ray's own
+        with pytest.raises(KeyboardInterrupt), table._pool(spec) as pool:
+            futures = [pool.submit(time.sleep, 60) for _ in range(2)]
+            time.sleep(2)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(60)  # the handler interrupts this sleep
+        assert signal.getsignal(signal.SIGTERM) is handler
+        for future in futures:
+            with pytest.raises(ray.exceptions.TaskCancelledError):
+                future.result(timeout=30)
+        assert ray.is_initialized()  # not the table's to shut down
+    finally:
+        ray.shutdown()
+
+
+@pytest.mark.slow
+def test_make_table_on_ray_end_to_end_then_cached_for_the_local_pool(tiny_data, tiny_cam, tmp_path):
+    """Every stage for real on the session's tiny dataset, the training and test jobs as Ray tasks; then the
+    local pool finds every run and test result cached and writes the same table."""
+    spec = table.TableSpec(str(tiny_data), str(tiny_cam), str(tmp_path / "runs"), str(tmp_path / "results"),
+                           seeds=(0,), epochs=1, jobs=2, ray="local")
+    path = table.make_table(spec)
+    before = path.read_text(encoding="utf-8")
+    assert "NNFCM (full)" in before
+    local = table.TableSpec(spec.data, spec.cam, spec.runs, spec.out, seeds=(0,), epochs=1, jobs=2)
+    assert table.make_table(local).read_text(encoding="utf-8") == before
