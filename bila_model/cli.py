@@ -1,7 +1,15 @@
 """The ``bila-model`` command line: train, evaluate, caption.
 
 Every failure the user can fix (a wrong run folder, a dataset of another schema,
-an episode out of range) prints one line to stderr and exits with status 2.
+an episode out of range, a ``--device`` this machine does not have) prints one line
+to stderr and exits with status 2.
+
+``train``, ``evaluate`` and ``caption`` take ``--device auto|cpu|cuda|cuda:N`` (auto:
+CUDA when available). ``train`` also runs under torchrun, e.g.
+``torchrun --standalone --nproc_per_node 2 -m bila_model.cli train cam ...``: the
+processes share each batch (gloo on the CPU, NCCL on GPUs, one per process) and rank 0
+writes the run and prints; re-run the same command, with any number of processes, to
+resume.
 """
 
 from __future__ import annotations
@@ -15,20 +23,26 @@ from bila_sim import BilaError, ConfigError
 
 
 def _train(args: argparse.Namespace) -> None:
+    """Under torchrun every process trains its part of each batch; rank 0 writes the run and prints."""
+    from bila_model.distributed import session
     from bila_model.runs import RunError
     from bila_model.train import TrainOptions, train_cam, train_captioner
 
     options = TrainOptions(epochs=args.epochs, seed=args.seed)
+    if args.model == "captioner" and not args.cam:
+        raise RunError("train captioner needs --cam RUN, a trained CAM run folder")
     start = time.perf_counter()
-    if args.model == "cam":
-        result = train_cam(args.data, args.out, options, args.limit)
-    else:
-        if not args.cam:
-            raise RunError("train captioner needs --cam RUN, a trained CAM run folder")
-        result = train_captioner(args.data, args.cam, args.out, options, args.method, args.lang,
-                                          args.limit)
+    with session(args.device) as context:  # a --device that cannot be had fails here, before any work
+        if args.model == "cam":
+            result = train_cam(args.data, args.out, options, args.limit, device=context.device)
+        else:
+            result = train_captioner(args.data, args.cam, args.out, options, args.method, args.lang,
+                                     args.limit, device=context.device)
+        if not context.is_main:
+            return
+        where = f"{context.world} processes ({context.backend})" if context.world > 1 else str(context.device)
     print(json.dumps(result, indent=1))
-    print(f"trained {args.model} into {args.out} in {time.perf_counter() - start:.0f} s")
+    print(f"trained {args.model} into {args.out} on {where} in {time.perf_counter() - start:.0f} s")
 
 
 def _evaluate(args: argparse.Namespace) -> None:
@@ -36,7 +50,8 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     decode = {k: v for k in ("lam", "temperature", "k") if (v := getattr(args, k)) is not None}
     tag = "-".join([f"beam{args.beam}", *(f"{k}{v:g}" for k, v in decode.items())])
-    metrics = evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag)
+    metrics = evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag,
+                       device=args.device)
     print(f"{args.run} on {metrics['split']} ({metrics['episodes']} episodes, beam {metrics['beam']}, "
           f"kNN {'on' if metrics['knn'] else 'off'}):")
     print("| metric | value |\n|---|---|")
@@ -53,7 +68,7 @@ def _caption(args: argparse.Namespace) -> None:
     data_dir, sep, index = args.episode.rpartition(":")
     if not sep or not index.isdigit():
         raise ConfigError(f"--episode {args.episode!r}: write it as DIR:K, e.g. data/default:12")
-    result = Captioner(args.run).caption_episode(data_dir, int(index))
+    result = Captioner(args.run, device=args.device).caption_episode(data_dir, int(index))
     print(result.sentence)
     print(f"p(collision) = {result.p_collision:.3f}")
     if args.out:
@@ -64,9 +79,17 @@ def _caption(args: argparse.Namespace) -> None:
 def _table(args: argparse.Namespace) -> None:
     from bila_model.experiments.table import TableSpec, make_table
 
-    path = make_table(TableSpec(args.data, args.cam, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs))
+    path = make_table(TableSpec(args.data, args.cam, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs,
+                                args.ray))
     print(path.read_text(encoding="utf-8"))
     print(f"wrote {path}")
+
+
+def _device_option(p: argparse.ArgumentParser) -> None:
+    from bila_model.devices import CHOICES
+
+    p.add_argument("--device", default="auto",
+                   help=f"{CHOICES}: where the models run (auto: CUDA when available, else the CPU)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=TrainOptions.epochs,
                    help="most epochs (early stopping may end sooner)")
     p.add_argument("--limit", type=int, help="use only the first N episodes of each split (quick runs)")
+    _device_option(p)
     p.set_defaults(func=_train)
     p = sub.add_parser("evaluate", help="decode a split and score it")
     p.add_argument("--run", required=True, help="captioner run folder")
@@ -97,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperature", type=float, help="kNN softmax temperature (default: the run's)")
     p.add_argument("--k", type=int, help="kNN neighbours (default: the run's)")
     p.add_argument("--data", help="dataset folder (default: the one the run was trained on)")
+    _device_option(p)
     p.set_defaults(func=_evaluate)
     p = sub.add_parser("table", help="the paper's Table 1: 5 methods x seeds, chosen on val, tested on test")
     p.add_argument("--data", required=True, help="dataset folder")
@@ -105,12 +130,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="folder for table1.md/json, sweep.json, figures")
     p.add_argument("--seeds", type=int, nargs="+", default=list(TableSpec.seeds))
     p.add_argument("--epochs", type=int, default=TableSpec.epochs)
-    p.add_argument("--jobs", type=int, default=TableSpec.jobs, help="runs trained at once, one thread each")
+    p.add_argument("--jobs", type=int, default=TableSpec.jobs, help="runs trained at once, one thread each "
+                   "(with --ray and no ADDRESS: the local Ray instance's CPUs)")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="run the training and test-decoding jobs as Ray tasks (1 GPU each on a cluster with GPUs, "
+                   "else 1 CPU): with no ADDRESS on a new local Ray instance, else on that cluster (host:port, auto, "
+                   "ray://host:10001), whose nodes see --data, --cam and --runs at the same paths; needs bila[ray]")
     p.set_defaults(func=_table)
     p = sub.add_parser("caption", help="caption one stored episode: sentence, p(collision), attention overlay")
     p.add_argument("--run", required=True, help="captioner run folder")
     p.add_argument("--episode", required=True, help="DIR:K, episode K of the dataset in DIR")
     p.add_argument("--out", help="PNG of the attention overlay with the sentence")
+    _device_option(p)
     p.set_defaults(func=_caption)
     return parser
 
@@ -120,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args) or 0
     except BilaError as error:
-        print(f"bila-model: error: {error}", file=sys.stderr)
+        if not getattr(error, "bila_from_main", False):  # under torchrun, rank 0 prints what all ranks hit
+            print(f"bila-model: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("bila-model: interrupted; re-run the same command to resume from the last epoch", file=sys.stderr)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,7 +136,9 @@ def _rgbd(rgb: np.ndarray, depth: np.ndarray, size: int) -> np.ndarray:
     metres = np.where(np.isfinite(depth), depth, DEPTH_RANGE).astype(np.float32)
     scaled = np.clip(_resize(metres, size, cv2.INTER_AREA) / DEPTH_RANGE, 0, 1).astype(np.float16)
     colour = _resize(rgb, size, cv2.INTER_AREA).transpose(2, 0, 1)
-    return np.concatenate([colour, (scaled * 255).astype(np.uint8)[None]])
+    # C order: concatenating the transposed colour keeps its channels-last layout, which the cache's
+    # round trip does not, and a convolution's numerics (and speed) depend on the layout it is given.
+    return np.ascontiguousarray(np.concatenate([colour, (scaled * 255).astype(np.uint8)[None]]))
 
 
 def episode_inputs(rgb: np.ndarray, depth: np.ndarray, segmentation: np.ndarray, target_rgb: np.ndarray,
@@ -195,12 +198,14 @@ def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: in
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
     else:
         arrays, meta = _decode(data, wanted, size, progress)
-        if cache:
+        if cache:  # through files of this process's own: processes that decode at once do not clash
             path.parent.mkdir(exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp.npz")
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
             np.savez(tmp, **arrays)
             tmp.replace(path)
-            meta_path.write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
+            tmp_meta = meta_path.with_name(f"{meta_path.name}.{os.getpid()}.tmp")
+            tmp_meta.write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
+            tmp_meta.replace(meta_path)
     return EpisodeArrays(
         arrays["index"], arrays["rgbd"], arrays["placement"], arrays["target"], arrays["boxes"],
         arrays["box_mask"], arrays["segmentation"], arrays["obstacle_ids"], arrays["collision"],
@@ -238,15 +243,38 @@ def _decode(data: DatasetDir, wanted: set[int] | None, size: int, progress: bool
     return {k: np.stack(v) if k not in ("index", "collision") else np.array(v) for k, v in columns.items()}, meta
 
 
-def image_tensors(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
-    """Float tensors of the image inputs of ``rows`` (scaled to [0, 1])."""
+IMAGE_KEYS = ("rgbd", "placement", "target")
+"""The uint8 images of a batch, scaled to floats by `scale_images`."""
+
+
+def image_batch(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """The image inputs of ``rows`` as stored: uint8 images (see `scale_images`), boxes, box mask.
+
+    The images are in C order whatever the arrays' layout, so that the same episodes give the
+    same bits whether their arrays were just decoded or read from the cache.
+    """
     return {
-        "rgbd": torch.from_numpy(arrays.rgbd[rows]).float() / 255.0,
-        "placement": torch.from_numpy(arrays.placement[rows]).float() / 255.0,
-        "target": torch.from_numpy(arrays.target[rows]).float() / 255.0,
+        "rgbd": torch.from_numpy(np.ascontiguousarray(arrays.rgbd[rows])),
+        "placement": torch.from_numpy(np.ascontiguousarray(arrays.placement[rows])),
+        "target": torch.from_numpy(np.ascontiguousarray(arrays.target[rows])),
         "boxes": torch.from_numpy(arrays.boxes[rows]),
         "box_mask": torch.from_numpy(arrays.box_mask[rows]),
     }
+
+
+def scale_images(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """``batch`` with its uint8 images as floats in [0, 1], on the device they are on (after the move to a
+    GPU, which then receives a quarter of the bytes)."""
+    return {k: v.float() / 255.0 if k in IMAGE_KEYS and v.dtype == torch.uint8 else v for k, v in batch.items()}
+
+
+def image_tensors(arrays: EpisodeArrays, rows: np.ndarray, device: torch.device | None = None
+                  ) -> dict[str, torch.Tensor]:
+    """Float tensors of the image inputs of ``rows`` (scaled to [0, 1]), on ``device`` (default the CPU)."""
+    batch = image_batch(arrays, rows)
+    if device is not None:
+        batch = {k: v.to(device) for k, v in batch.items()}
+    return scale_images(batch)
 
 
 def batches(n: int, batch_size: int, rng: np.random.Generator | None) -> Iterator[np.ndarray]:
@@ -265,15 +293,17 @@ def limit_indices(indices: list[int], limit: int | None) -> list[int]:
 @torch.no_grad()
 def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
                  batch_size: int = 64) -> dict[str, torch.Tensor]:
-    """The frozen CAM's outputs the captioner reads, for ``rows`` (float16 in memory)."""
+    """The frozen CAM's outputs the captioner reads, for ``rows`` (float16, in CPU memory), computed in
+    fp32 on the CAM's device."""
+    device = next(cam.parameters()).device
     out: dict[str, list] = {k: [] for k in ("features", "attention", "target_map", "placement")}
     for r in batches(len(rows), batch_size, None):
-        batch = image_tensors(arrays, rows[r])
+        batch = image_tensors(arrays, rows[r], device)
         o = cam(batch["rgbd"], batch["placement"], batch["target"])
-        out["features"].append(o.features.half())
-        out["attention"].append(o.attention.half())
-        out["target_map"].append(o.target_map.half())
-        out["placement"].append(F.adaptive_avg_pool2d(batch["placement"], o.attention.shape[-1])[:, 0].half())
+        out["features"].append(o.features.half().cpu())
+        out["attention"].append(o.attention.half().cpu())
+        out["target_map"].append(o.target_map.half().cpu())
+        out["placement"].append(F.adaptive_avg_pool2d(batch["placement"], o.attention.shape[-1])[:, 0].half().cpu())
     return {k: torch.cat(v) for k, v in out.items()}
 
 

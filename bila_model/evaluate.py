@@ -1,4 +1,9 @@
-"""Evaluation: the CAM's collision metrics, and decoding and scoring a captioner on a split."""
+"""Evaluation: the CAM's collision metrics, and decoding and scoring a captioner on a split.
+
+Everything runs on the device of the model it is given (`evaluate` takes ``device``), in
+fp32 (see `bila_model.devices`); the CAM's metrics during training are spread over the
+processes of a torchrun world by whole batches and gathered back in order.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +27,8 @@ from bila_model.data import (
     limit_indices,
     load_arrays,
 )
+from bila_model.devices import module_device, resolve, to_device
+from bila_model.distributed import Context, map_batches
 from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
 from bila_model.models import CaptionModel, CollisionAttentionModel, Datastore, DecodeOptions, encode_batch, generate
 from bila_model.runs import load_cam, load_captioner
@@ -38,21 +45,34 @@ def collided_mask(arrays: EpisodeArrays, row: int, size: int) -> np.ndarray:
 
 
 def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
-                batch_size: int) -> dict[str, float]:
-    """Loss, accuracy, F1, AUROC, and the attention mass on the truly collided objects."""
-    losses, probs, masses = [], [], []
-    for r in batches(len(rows), batch_size, None):
-        batch = image_tensors(arrays, rows[r])
+                batch_size: int, context: Context | None = None) -> dict[str, float]:
+    """Loss, accuracy, F1, AUROC, and the attention mass on the truly collided objects.
+
+    With a ``context`` of several processes, its ranks share the batches and all get the
+    numbers of one process.
+    """
+    device = module_device(model)
+    chunks = list(batches(len(rows), batch_size, None))
+
+    def one(i: int) -> tuple[float, np.ndarray, list[float]]:
+        r = chunks[i]
+        batch = image_tensors(arrays, rows[r], device)
         out = model(batch["rgbd"], batch["placement"], batch["target"])
-        label = torch.from_numpy(arrays.collision[rows[r]])
-        losses.append(float(model.loss(out, label)) * len(r))
-        probs.append(torch.sigmoid(out.logit).numpy())
-        attention = out.attention.numpy()
+        label = torch.from_numpy(arrays.collision[rows[r]]).to(device)
+        loss = float(model.loss(out, label)) * len(r)
+        attention = out.attention.float().cpu().numpy()
+        masses = []
         for a, row in zip(attention, rows[r], strict=True):
             if arrays.collision[row]:
                 m = collided_mask(arrays, row, a.shape[0])
                 if m.sum() > 0:
                     masses.append(float((a * m).sum() / max(a.sum(), 1e-9)))
+        return loss, torch.sigmoid(out.logit.float()).cpu().numpy(), masses
+
+    results = map_batches(context, one, len(chunks))
+    losses = [loss for loss, _, _ in results]
+    probs = [p for _, p, _ in results]
+    masses = [m for _, _, batch_masses in results for m in batch_masses]
     p = np.concatenate(probs)
     y = arrays.collision[rows].astype(bool)
     pred = p >= 0.5
@@ -64,10 +84,11 @@ def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.
 
 def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
             store: Datastore | None, lang: str, batch_size: int = 32) -> list[str]:
-    """Decoded sentences for every episode of ``data``."""
+    """Decoded sentences for every episode of ``data`` (on the model's device)."""
+    device = module_device(model)
     out = []
     for r in batches(len(data.index), batch_size, None):
-        enc = encode_batch(model, captioner_batch(data, r))
+        enc = encode_batch(model, to_device(captioner_batch(data, r), device))
         out += [vocab.decode(ids, lang) for ids in generate(model, enc, options, store)]
     return out
 
@@ -86,10 +107,12 @@ class EvalSplit:
 
 
 def load_split(config: dict, vocab: Vocabulary, split: str, data_dir: str | Path | None = None,
-               limit: int | None = None, progress: bool = True) -> EvalSplit:
-    """``split`` of the run's caption split (or of ``data_dir``), through the run's frozen CAM."""
+               limit: int | None = None, progress: bool = True, device: torch.device | str | None = None
+               ) -> EvalSplit:
+    """``split`` of the run's caption split (or of ``data_dir``), through the run's frozen CAM (run on
+    ``device``, default the CPU)."""
     data_dir = data_dir or config["data"]
-    cam, _ = load_cam(config["cam_run"])
+    cam, _ = load_cam(config["cam_run"], device)
     limit = limit if limit is not None else config["limit"]
     indices = limit_indices(DatasetDir(data_dir).splits()["caption"][split], limit)
     arrays = load_arrays(data_dir, indices, progress=progress)
@@ -123,17 +146,19 @@ def score_split(model: CaptionModel, vocab: Vocabulary, store: Datastore | None,
 
 def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str | Path | None = None,
              limit: int | None = None, progress: bool = True, decode: dict | None = None,
-             tag: str | None = None) -> dict:
+             tag: str | None = None, *, device: str | torch.device | None = "auto") -> dict:
     """Decode ``split`` with a captioner run and score it; writes predictions and metrics JSON.
 
     Decoding uses the run's options with ``beam`` and any of ``decode``'s
     (``lam``, ``temperature``, ``k``) instead; the files are named
-    ``{predictions,metrics}-{split}-{tag or beam<N>}.json``.
+    ``{predictions,metrics}-{split}-{tag or beam<N>}.json``. The CAM, the captioner and the
+    datastore's search run on ``device`` (``auto``: CUDA when available).
     """
     run = Path(run)
-    model, vocab, config, store = load_captioner(run)
+    device = resolve(device)
+    model, vocab, config, store = load_captioner(run, device)
     options = DecodeOptions(**{**config["decode"], "beam": beam, **(decode or {})})
-    loaded = load_split(config, vocab, split, data_dir, limit, progress)
+    loaded = load_split(config, vocab, split, data_dir, limit, progress, device)
     with CaptionScorer() as scorer:
         metrics, per_item, predictions = score_split(model, vocab, store, loaded, options, config["lang"], scorer)
     name = f"{split}-{tag or f'beam{beam}'}"

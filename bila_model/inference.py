@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from bila_model.data import EpisodeArrays, as_arrays, caption_data, episode_inputs, image_tensors, load_arrays
+from bila_model.devices import resolve
 from bila_model.evaluate import predict
 from bila_model.models import DecodeOptions
 from bila_model.runs import load_cam, load_captioner
@@ -41,15 +42,17 @@ class CaptionResult:
     def save(self, path: str | Path) -> None:
         """The overlay with the sentence and p(collision) under it, as PNG."""
         image = cv2.resize(self.overlay(), (448, 448), interpolation=cv2.INTER_LINEAR)
-        write_png(path, label(label(image, f"p(collision) = {self.p_collision:.2f}"), self.sentence[:80]))
+        write_png(path, label(label(image, f"p(collision) = {self.p_collision:.2f}"), self.sentence))
 
 
 class Captioner:
-    """A trained captioner and its CAM, ready to caption one episode at a time."""
+    """A trained captioner and its CAM, ready to caption one episode at a time, on ``device``
+    (``auto``: CUDA when available; the CAM, the captioner and the datastore's search all run there)."""
 
-    def __init__(self, run: str | Path) -> None:
-        self.model, self.vocab, self.config, self.store = load_captioner(run)
-        self.cam, _ = load_cam(self.config["cam_run"])
+    def __init__(self, run: str | Path, device: str | torch.device | None = "auto") -> None:
+        self.device = resolve(device)
+        self.model, self.vocab, self.config, self.store = load_captioner(run, self.device)
+        self.cam, _ = load_cam(self.config["cam_run"], self.device)
         self.options = DecodeOptions(**self.config["decode"])
 
     def _caption(self, arrays: EpisodeArrays, rgb: np.ndarray) -> CaptionResult:
@@ -57,9 +60,9 @@ class Captioner:
         data = caption_data(arrays, self.cam, k, self.vocab, self.config["lang"])
         sentence = predict(self.model, self.vocab, data, self.options, self.store, self.config["lang"])[0]
         with torch.no_grad():
-            batch = image_tensors(arrays, arrays.rows(k))
+            batch = image_tensors(arrays, arrays.rows(k), self.device)
             out = self.cam(batch["rgbd"], batch["placement"], batch["target"])
-        return CaptionResult(sentence, float(torch.sigmoid(out.logit)[0]), out.attention[0].numpy(), rgb)
+        return CaptionResult(sentence, float(torch.sigmoid(out.logit)[0]), out.attention[0].float().cpu().numpy(), rgb)
 
     def caption_episode(self, data_dir: str | Path, index: int) -> CaptionResult:
         """Caption stored episode ``index`` of the dataset in ``data_dir``."""

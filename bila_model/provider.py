@@ -9,6 +9,9 @@ where on the destination a placement of this target would be risky.
 bila_sim finds this provider through the ``bila_sim.attention`` entry point that
 bila_model declares (``cam = "bila_model.provider:cam_attention"``) and loads it
 only when a configuration asks for ``attention.provider = "cam"``.
+
+It runs on the CPU by default: it runs inside bila_sim's generation workers, one per
+core, for one image per episode, where a CUDA context per worker buys nothing.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 import torch
 
 from bila_model.data import as_arrays, episode_inputs, image_tensors
+from bila_model.devices import resolve
 
 
 class CamAttention:
@@ -27,18 +31,19 @@ class CamAttention:
 
     name = "cam"
 
-    def __init__(self, run: str | Path) -> None:
+    def __init__(self, run: str | Path, device: str | torch.device | None = "cpu") -> None:
         from bila_model.runs import load_cam
 
-        self.model, _ = load_cam(run)
+        self.device = resolve(device)
+        self.model, _ = load_cam(run, self.device)
 
     @torch.no_grad()
     def __call__(self, scene, observation) -> np.ndarray:
         empty = np.zeros(observation.segmentation.shape, np.uint8)  # the plan comes after the map
         inputs = episode_inputs(observation.rgb, observation.depth, observation.segmentation,
                                 observation.target_rgb, observation.target_depth, empty, [])
-        batch = image_tensors(as_arrays(inputs), np.array([0]))
-        attention = self.model(batch["rgbd"], batch["placement"], batch["target"]).attention[0].numpy()
+        batch = image_tensors(as_arrays(inputs), np.array([0]), self.device)
+        attention = self.model(batch["rgbd"], batch["placement"], batch["target"]).attention[0].float().cpu().numpy()
         h, w = observation.rgb.shape[:2]
         return cv2.resize(attention, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
 

@@ -13,10 +13,27 @@ The loop:
 * Early stopping by Prechelt's generalization loss GL(t) = 100 (E_va(t) / E_opt(t) - 1):
   training stops once GL exceeds ``gl_alpha`` (5); the model kept is the one with
   the lowest validation loss (model selection on validation only, never test).
-* Every epoch writes ``last.pt`` (model, optimizer, epoch, history and RNG states:
-  an interrupted run resumes exactly there), ``best.pt`` (state dict of the best
-  epoch), ``log.csv`` and ``curves.png``. Checkpoints are plain state dicts and
-  tensors, loaded with ``torch.load(weights_only=True)``.
+* Every epoch writes ``last.pt`` (model, optimizer, epoch, history and the batch
+  generator's state: an interrupted run resumes exactly there), ``best.pt`` (state
+  dict of the best epoch), ``log.csv`` and ``curves.png``. Checkpoints are plain state
+  dicts and CPU tensors, loaded with ``torch.load(weights_only=True)``, and written
+  through a temporary file (a run killed while writing keeps the previous one).
+
+Reproducibility: torch's generator is seeded before the model is built (it used to
+be seeded only once training started, so initialisation was not reproducible), and
+again at the start of every epoch from (seed, epoch, rank), so a resumed run draws
+the dropout masks an uninterrupted one draws without storing torch's generator;
+numpy's generator (the batch order, which reference caption) is stored in
+``last.pt``. The same command and seed give bit-identical weights on the CPU.
+
+Devices and processes (`bila_model.devices`, `bila_model.distributed`): the model
+trains on ``device`` (bf16 autocast on CUDA); under torchrun every process builds the
+same global batch, trains on its rows with DistributedDataParallel and loss terms
+scaled so that the step equals one process's on the whole batch; validation is
+spread over the processes by whole batches and gathered, so every rank gets the same
+numbers; rank 0 alone writes the run folder. Each training session appends its
+device, precision, world size, backend and library versions to ``config.json``'s
+``"runtime"`` list (`bila_model.runs`), which resuming elsewhere may extend.
 """
 
 from __future__ import annotations
@@ -26,11 +43,12 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from bila_model.data import (
@@ -41,9 +59,22 @@ from bila_model.data import (
     batches,
     caption_data,
     captioner_batch,
-    image_tensors,
+    image_batch,
     limit_indices,
     load_arrays,
+    scale_images,
+)
+from bila_model.devices import autocast, describe, module_device, precision, to_device, versions
+from bila_model.distributed import (
+    Context,
+    Shard,
+    data_parallel,
+    global_batchnorm,
+    main_first,
+    map_batches,
+    mean_over_ranks,
+    on_main,
+    session,
 )
 from bila_model.evaluate import cam_metrics
 from bila_model.models import (
@@ -59,7 +90,16 @@ from bila_model.models import (
     check_method,
     encode_batch,
 )
-from bila_model.runs import finished_run, load_best, load_cam, load_weights, write_config
+from bila_model.runs import (
+    cpu_state,
+    finished_run,
+    load_best,
+    load_cam,
+    load_weights,
+    record_session,
+    save_atomic,
+    write_config,
+)
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.language import tokenize
 
@@ -71,14 +111,16 @@ class TrainOptions:
     """How any model is trained (the paper's settings; stored in every run's config)."""
 
     epochs: int = 30  # most epochs; early stopping may end training sooner
-    batch_size: int = 16
+    batch_size: int = 16  # the global batch, whatever the number of processes
     lr: float = 1e-4  # Adam's learning rate (betas 0.9, 0.999)
     gl_alpha: float = 5.0  # stop once Prechelt's generalization loss exceeds this (percent)
-    seed: int = 0  # seeds torch and the batch order
+    seed: int = 0  # seeds the initialisation, torch's generator and the batch order
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.gl_alpha <= 0:
             raise ConfigError(f"bad training options {self}: epochs, batch size, lr and alpha must be positive")
+        if self.seed < 0:
+            raise ConfigError(f"bad training options {self}: the seed must not be negative")
 
 
 @dataclass
@@ -94,66 +136,150 @@ def generalization_loss(val: float, best: float) -> float:
     return 100.0 * (val / best - 1.0) if best > 0 and math.isfinite(best) else 0.0
 
 
+def seed_everything(seed: int) -> None:
+    """Seed torch's generators (CPU and CUDA) before a model is built: its initialisation then
+    depends on the seed only (and under torchrun every rank builds the same model)."""
+    torch.manual_seed(seed)
+
+
+def epoch_seed(seed: int, epoch: int, rank: int) -> int:
+    """The seed of torch's generator (dropout) for ``epoch`` (0-based) on ``rank``."""
+    return int(np.random.SeedSequence([seed, epoch, rank]).generate_state(1, np.uint64)[0])
+
+
+def runtime_facts(context: Context) -> dict:
+    """How this session trains: device, precision, world size, backend, threads and library versions."""
+    return {"device": describe(context.device), "precision": precision(context.device),
+            "world_size": context.world, "backend": context.backend, "threads": torch.get_num_threads(),
+            **versions()}
+
+
+class _Step(nn.Module):
+    """What DDP wraps: the model (its parameters) and the loss of a batch, so that DDP's forward,
+    which prepares the gradient averaging, runs the loss, whatever ``loss_of`` calls inside."""
+
+    def __init__(self, model: nn.Module, loss_of: Callable[..., dict[str, torch.Tensor]]) -> None:
+        super().__init__()
+        self.model = model
+        self._loss_of = (loss_of,)  # a tuple: ``loss_of`` may be the model itself, not a second submodule
+
+    def forward(self, batch: Batch, shard: Shard) -> dict[str, torch.Tensor]:
+        return self._loss_of[0](batch, shard=shard)
+
+
+def _read_last(path: Path) -> dict | None:
+    return torch.load(path, map_location="cpu", weights_only=True) if path.exists() else None
+
+
+def _cpu(value):
+    """A (nested) optimizer state with CPU tensors."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if isinstance(value, dict):
+        return {k: _cpu(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_cpu(v) for v in value)
+    return value
+
+
 def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
         make_batch: Callable[[np.ndarray, np.random.Generator], Batch],
-        loss_of: Callable[[Batch], dict[str, torch.Tensor]], validate: Callable[[], dict[str, float]],
-        progress: bool = True) -> History:
+        loss_of: Callable[..., dict[str, torch.Tensor]], validate: Callable[[], dict[str, float]],
+        progress: bool = True, *, context: Context | None = None, stop_after: int | None = None) -> History:
     """Train ``model``, resuming from ``run/last.pt`` when it exists.
 
-    ``make_batch(rows, rng)`` builds a batch of training rows, drawing any
-    randomness (which reference caption) from ``rng``, whose state the checkpoint
-    keeps; ``loss_of(batch)`` returns a dict with "loss" (and any terms to log);
-    ``validate()`` returns validation metrics with "loss" (the early-stopping quantity).
+    ``make_batch(rows, rng)`` builds the (global) batch of training rows ``rows`` on the
+    CPU, drawing any randomness (which reference caption) from ``rng``, whose state the
+    checkpoint keeps; every process builds the same one. ``loss_of(batch)`` returns a dict
+    with "loss" (and any terms to log) for a batch on the model's device; under several
+    processes it is called as ``loss_of(batch, shard=shard)`` with this rank's rows and
+    returns this rank's shares of the terms (`bila_model.distributed.Shard`).
+    ``validate()`` returns validation metrics with "loss" (the early-stopping quantity),
+    the same on every rank. ``context`` is this process's place in a torchrun world
+    (default: alone, on the model's device). ``stop_after`` ends this call once that many
+    epochs are done in all, the run left resumable (no ``history.json``): for jobs with a
+    time limit, and for tests of resuming.
     """
-    run.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(options.seed)
+    context = context or Context(device=module_device(model))
+    device, main = context.device, context.is_main
+    if main:
+        run.mkdir(parents=True, exist_ok=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, betas=(0.9, 0.999), fused=True)
     rng = np.random.default_rng(options.seed)
     history = History()
     last = run / "last.pt"
-    if last.exists():
-        state = torch.load(last, weights_only=True)
+    state = on_main(context, _read_last, last)  # rank 0 reads it; every rank resumes from it
+    if state is not None:
         load_weights(model, state["model"], last)
         optimizer.load_state_dict(state["optimizer"])
         history = History(**state["history"])
         rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
-    while len(history.epochs) < options.epochs and not history.stopped:
-        epoch = len(history.epochs)
-        model.train()
-        start, sums, count = time.perf_counter(), {}, 0
-        bar = tqdm(list(batches(n_train, options.batch_size, rng)), desc=f"epoch {epoch + 1}/{options.epochs}",
-                   unit="batch", disable=not progress, leave=False)
-        for rows in bar:
-            terms = loss_of(make_batch(rows, rng))
-            optimizer.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            optimizer.step()
-            for key, value in terms.items():
-                sums[key] = sums.get(key, 0.0) + float(value.detach()) * len(rows)
-            count += len(rows)
-            bar.set_postfix(loss=f"{sums['loss'] / count:.3f}", refresh=False)
-        model.eval()
-        with torch.no_grad():
-            val = validate()
-        row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()},
-               **{f"val_{k}": v for k, v in val.items()}, "seconds": time.perf_counter() - start}
-        if val["loss"] < history.best_val:
-            history.best_val, history.best_epoch = val["loss"], epoch + 1
-            torch.save(model.state_dict(), run / "best.pt")
-        row["gl"] = generalization_loss(val["loss"], history.best_val)
-        history.epochs.append(row)
-        if row["gl"] > options.gl_alpha:
-            history.stopped = f"generalization loss {row['gl']:.1f} > {options.gl_alpha} after epoch {epoch + 1}"
-        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "history": asdict(history),
-                    "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, last)
-        write_log(run, history)
-        if progress:
-            tqdm.write(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4f}" for k, v in row.items()
-                                                          if k not in ("epoch",)))
-    if not history.stopped:
+
+    def more() -> bool:
+        done = len(history.epochs)
+        return done < options.epochs and not history.stopped and (stop_after is None or done < stop_after)
+
+    if main and more():
+        record_session(run, {**runtime_facts(context), "first_epoch": len(history.epochs) + 1})
+    with global_batchnorm(model, context):
+        unused = getattr(model, "ddp_find_unused_parameters", False)  # a model that never uses some parameters
+        net = data_parallel(_Step(model, loss_of), unused) if context.world > 1 else None
+        while more():
+            epoch = len(history.epochs)
+            torch.manual_seed(epoch_seed(options.seed, epoch, context.rank))
+            model.train()
+            start, count = time.perf_counter(), 0
+            keys: list[str] = []
+            sums: torch.Tensor | None = None
+            bar = tqdm(list(batches(n_train, options.batch_size, rng)), desc=f"epoch {epoch + 1}/{options.epochs}",
+                       unit="batch", disable=not (progress and main), leave=False)
+            for step, rows in enumerate(bar):
+                batch = make_batch(rows, rng)
+                with autocast(device):
+                    if net is None:
+                        terms = loss_of(to_device(batch, device))
+                    else:
+                        shard = Shard.of(context, len(rows))
+                        terms = net(to_device(shard.rows(batch), device), shard=shard)
+                optimizer.zero_grad(set_to_none=True)
+                terms["loss"].backward()
+                optimizer.step()
+                keys = list(terms)
+                values = mean_over_ranks(context, torch.stack([v.detach().float() for v in terms.values()]))
+                weighted = values.double() * len(rows)  # summed on the device: no wait for it at every step
+                sums = weighted if sums is None else sums + weighted
+                count += len(rows)
+                if not bar.disable and step % 10 == 0:
+                    bar.set_postfix(loss=f"{float(sums[keys.index('loss')]) / count:.3f}", refresh=False)
+            means = dict(zip(keys, (sums / count).tolist(), strict=True)) if sums is not None else {}
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            train_seconds = time.perf_counter() - start
+            model.eval()
+            with torch.no_grad(), autocast(device):
+                val = validate()
+            row = {"epoch": epoch + 1, **{f"train_{k}": v for k, v in means.items()},
+                   **{f"val_{k}": v for k, v in val.items()}, "seconds": time.perf_counter() - start,
+                   "train_seconds": train_seconds}
+            if val["loss"] < history.best_val:
+                history.best_val, history.best_epoch = val["loss"], epoch + 1
+                if main:
+                    save_atomic(cpu_state(model), run / "best.pt")
+            row["gl"] = generalization_loss(val["loss"], history.best_val)
+            history.epochs.append(row)
+            if row["gl"] > options.gl_alpha:
+                history.stopped = f"generalization loss {row['gl']:.1f} > {options.gl_alpha} after epoch {epoch + 1}"
+            if main:
+                save_atomic({"model": cpu_state(model), "optimizer": _cpu(optimizer.state_dict()),
+                             "history": asdict(history), "rng": rng.bit_generator.state}, last)
+                write_log(run, history)
+                if progress:
+                    tqdm.write(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4f}" for k, v in row.items()
+                                                                  if k not in ("epoch",)))
+    if not history.stopped and len(history.epochs) >= options.epochs:
         history.stopped = f"reached {options.epochs} epochs"
-    (run / "history.json").write_text(json.dumps(asdict(history), indent=1) + "\n", encoding="utf-8")
+    if main and history.stopped:
+        (run / "history.json").write_text(json.dumps(asdict(history), indent=1) + "\n", encoding="utf-8")
     return history
 
 
@@ -180,83 +306,134 @@ def write_log(run: Path, history: History) -> None:
     fig.savefig(run / "curves.png")
 
 
+def _paused(history: History) -> dict:
+    return {"paused_after_epoch": len(history.epochs)}
+
+
 # ---- CAM ---------------------------------------------------------------------------------
 def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limit: int | None = None,
-              progress: bool = True) -> dict:
-    """Train the CAM on the ``cam`` split (every episode); returns its test metrics."""
+              progress: bool = True, *, device: str | torch.device | None = "auto",
+              cam_config: CamConfig | None = None, stop_after: int | None = None) -> dict:
+    """Train the CAM on the ``cam`` split (every episode); returns its test metrics.
+
+    ``device``: ``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N``. Under
+    torchrun the processes share each batch and rank 0 writes the run and returns the
+    metrics (the other ranks return ``{}``). ``cam_config``: the model's size (default
+    `CamConfig()`). ``stop_after``: see `fit`; the result is then ``{"paused_after_epoch": E}``.
+    """
     run = Path(run)
-    splits = DatasetDir(data_dir).splits()["cam"]
-    parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
-    config = {"kind": "cam", "data": str(Path(data_dir).resolve()), "cam": CamConfig().to_dict(),
-              "train": asdict(options), "limit": limit, "image_size": IMAGE_SIZE}
-    write_config(run, config)
-    arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress)
-    model = CollisionAttentionModel(CamConfig(**config["cam"]))
-    rows = {p: arrays.rows(v) for p, v in parts.items()}
+    with session(device) as context:
+        splits = DatasetDir(data_dir).splits()["cam"]
+        parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
+        config = {"kind": "cam", "data": str(Path(data_dir).resolve()), "cam": (cam_config or CamConfig()).to_dict(),
+                  "train": asdict(options), "limit": limit, "image_size": IMAGE_SIZE}
+        on_main(context, write_config, run, config)
+        with main_first(context):  # rank 0 decodes and caches the arrays, the others read the cache
+            arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress and context.is_main)
+        seed_everything(options.seed)
+        model = CollisionAttentionModel(CamConfig(**config["cam"])).to(context.device)
+        rows = {p: arrays.rows(v) for p, v in parts.items()}
 
-    def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
-        batch = image_tensors(arrays, rows["train"][r])
-        batch["label"] = torch.from_numpy(arrays.collision[rows["train"][r]])
-        return batch
+        def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
+            batch = image_batch(arrays, rows["train"][r])  # uint8: scaled after the move to the device
+            batch["label"] = torch.from_numpy(arrays.collision[rows["train"][r]])
+            return batch
 
-    def loss_of(batch: dict) -> dict:
-        out = model(batch["rgbd"], batch["placement"], batch["target"])
-        return {"loss": model.loss(out, batch["label"])}
+        def loss_of(batch: dict, shard: Shard | None = None) -> dict:
+            batch = scale_images(batch)
+            out = model(batch["rgbd"], batch["placement"], batch["target"])
+            return {"loss": model.loss(out, batch["label"], shard)}
 
-    def validate() -> dict:
-        return cam_metrics(model, arrays, rows["val"], options.batch_size)
+        def validate() -> dict:
+            return cam_metrics(model, arrays, rows["val"], options.batch_size, context)
 
-    fit(model, run, options, len(rows["train"]), make_batch, loss_of, validate, progress)
-    load_best(model, run)
-    model.eval()
-    with torch.no_grad():
-        metrics = cam_metrics(model, arrays, rows["test"], options.batch_size)
-    (run / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
-    return metrics
+        history = fit(model, run, options, len(rows["train"]), make_batch, loss_of, validate, progress,
+                      context=context, stop_after=stop_after)
+        if not history.stopped:
+            return _paused(history)
+        if not context.is_main:
+            return {}
+        load_best(model, run)
+        model.eval()
+        with torch.no_grad():
+            metrics = cam_metrics(model, arrays, rows["test"], options.batch_size)
+        (run / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
+        return metrics
 
 
 # ---- captioner -------------------------------------------------------------------------
+def _captioner_config(vocab_size: int, overrides: dict | None) -> CaptionerConfig:
+    names = {f.name for f in fields(CaptionerConfig)} - {"vocab_size"}
+    unknown = sorted(set(overrides or {}) - names)
+    if unknown:
+        raise ConfigError(f"unknown captioner setting(s) {', '.join(unknown)}; "
+                          f"valid ones are: {', '.join(sorted(names))}")
+    return CaptionerConfig(vocab_size=vocab_size, **(overrides or {}))
+
+
 def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, options: TrainOptions,
                     method: str = "nnfcm", lang: str = "en", limit: int | None = None,
-                    progress: bool = True) -> dict:
-    """Train a captioner on the ``caption`` split with the frozen CAM; build its datastore."""
+                    progress: bool = True, *, device: str | torch.device | None = "auto",
+                    captioner_config: dict | None = None, stop_after: int | None = None) -> dict:
+    """Train a captioner on the ``caption`` split with the frozen CAM; build its datastore.
+
+    ``device`` and torchrun as in `train_cam` (rank 0 builds the datastore and returns the
+    summary; the other ranks return ``{}``). ``captioner_config``: `CaptionerConfig` fields to
+    change (e.g. ``{"dropout": 0.0}``; the vocabulary size comes from the data).
+    ``stop_after``: see `fit`.
+    """
     check_method(method)  # before any work
     run = Path(run)
-    cam, cam_config = load_cam(cam_run)
-    splits = DatasetDir(data_dir).splits()["caption"]
-    parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
-    arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress)
-    train_refs = [tokenize(t, lang) for k in parts["train"] for t in arrays.captions[k][lang]]
-    vocab = Vocabulary.build(train_refs)
-    model = build_captioner(method, CaptionerConfig(vocab_size=len(vocab)))
-    model_config = model.config
-    config = {"kind": "captioner", "method": method, "lang": lang, "data": str(Path(data_dir).resolve()),
-              "cam_run": str(Path(cam_run).resolve()), "model": model_config.to_dict(), "train": asdict(options),
-              "limit": limit, "decode": asdict(DecodeOptions() if method in KNN_METHODS else DecodeOptions(lam=0.0))}
-    write_config(run, config)
-    finished = finished_run(run, method)
-    if finished is not None:
-        return finished
-    (run / "vocab.json").write_text(vocab.to_json() + "\n", encoding="utf-8")
-    data = {p: caption_data(arrays, cam, parts[p], vocab, lang) for p in ("train", "val")}
+    with session(device) as context:
+        device = context.device
+        cam, cam_config = load_cam(cam_run, device)
+        splits = DatasetDir(data_dir).splits()["caption"]
+        parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
+        with main_first(context):
+            arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress and context.is_main)
+        train_refs = [tokenize(t, lang) for k in parts["train"] for t in arrays.captions[k][lang]]
+        vocab = Vocabulary.build(train_refs)
+        model_config = _captioner_config(len(vocab), captioner_config)
+        seed_everything(options.seed)
+        model = build_captioner(method, model_config).to(device)
+        config = {"kind": "captioner", "method": method, "lang": lang, "data": str(Path(data_dir).resolve()),
+                  "cam_run": str(Path(cam_run).resolve()), "model": model.config.to_dict(), "train": asdict(options),
+                  "limit": limit,
+                  "decode": asdict(DecodeOptions() if method in KNN_METHODS else DecodeOptions(lam=0.0))}
+        on_main(context, write_config, run, config)
+        finished = on_main(context, finished_run, run, method)
+        if finished is not None:
+            return finished
+        on_main(context, (run / "vocab.json").write_text, vocab.to_json() + "\n", encoding="utf-8")
+        data = {p: caption_data(arrays, cam, parts[p], vocab, lang) for p in ("train", "val")}
+        val_batches = list(batches(len(data["val"].index), options.batch_size, None))
 
-    def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
-        choice = [int(rng.integers(len(data["train"].tokens[i]))) for i in r]
-        return captioner_batch(data["train"], r, choice)
+        def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
+            choice = [int(rng.integers(len(data["train"].tokens[i]))) for i in r]
+            return captioner_batch(data["train"], r, choice)
 
-    def validate() -> dict:
-        total: dict[str, float] = {}
-        for r in batches(len(data["val"].index), options.batch_size, None):
-            for key, value in model(captioner_batch(data["val"], r)).items():
-                total[key] = total.get(key, 0.0) + float(value) * len(r)
-        return {k: v / len(data["val"].index) for k, v in total.items()}
+        def validate_batch(i: int) -> dict[str, float]:
+            r = val_batches[i]
+            return {k: float(v) * len(r) for k, v in model(to_device(captioner_batch(data["val"], r), device)).items()}
 
-    fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress)
-    load_best(model, run)
-    model.eval()
-    if method in KNN_METHODS:
-        build_datastore(model, data["train"]).save(run / "datastore.pt")
-    return finished_run(run, method)
+        def validate() -> dict:
+            total: dict[str, float] = {}
+            for part in map_batches(context, validate_batch, len(val_batches)):
+                for key, value in part.items():
+                    total[key] = total.get(key, 0.0) + value
+            return {k: v / len(data["val"].index) for k, v in total.items()}
+
+        history = fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress,
+                      context=context, stop_after=stop_after)
+        if not history.stopped:
+            return _paused(history)
+        if not context.is_main:
+            return {}
+        load_best(model, run)
+        model.eval()
+        if method in KNN_METHODS:
+            build_datastore(model, data["train"]).save(run / "datastore.pt")
+        return finished_run(run, method)
 
 
 @torch.no_grad()
@@ -264,10 +441,11 @@ def build_datastore(model: CaptionModel, data: CaptionData, batch_size: int = 32
     """Keys: z_t of every gold prefix of every training reference (teacher-forced, eval mode);
     values: the gold next token. Built once per run, saved with it."""
     builder = DatastoreBuilder(model.config.vocab_size, model.config.d_model)
+    device = module_device(model)  # in fp32 on the model's device, like decoding
     for r in batches(len(data.index), batch_size, None):
         for ref in range(max(len(data.tokens[i]) for i in r)):
             rows = np.array([i for i in r if ref < len(data.tokens[i])])
-            batch = captioner_batch(data, rows, [ref] * len(rows))
+            batch = to_device(captioner_batch(data, rows, [ref] * len(rows)), device)
             enc = encode_batch(model, batch)
             _, z = model.decode(enc, batch["tokens"][:, :-1])
             gold = batch["tokens"][:, 1:]

@@ -25,6 +25,8 @@ and sizes, as in the object relation transformer), and a transformer decoder
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -37,8 +39,12 @@ from bila_model.models.nnfcm import (
     Encoded,
     VisualTokens,
     encode_batch,
+    key_padding,
     token_cross_entropy,
 )
+
+if TYPE_CHECKING:
+    from bila_model.distributed import Shard
 
 ATTENTION_REGULARISER = 1.0
 """Weight of SAT's doubly stochastic attention term (Xu et al. use 1)."""
@@ -50,6 +56,10 @@ def _without_cam(config: CaptionerConfig) -> CaptionerConfig:
 
 # ---- SAT ----------------------------------------------------------------------------------
 class SAT(nn.Module):
+    ddp_find_unused_parameters = True
+    """SAT reads no obstacle tokens, so their projection (shared `VisualTokens`) never gets a gradient:
+    DistributedDataParallel must look for unused parameters (`bila_model.distributed.data_parallel`)."""
+
     def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
         super().__init__()
         self.config = _without_cam(config)
@@ -105,15 +115,17 @@ class SAT(nn.Module):
         logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
 
-    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
+        """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""
         enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _, alphas = self.run(enc, tokens[:, :-1])
-        ce = token_cross_entropy(logits, tokens[:, 1:])
+        ce = token_cross_entropy(logits, tokens[:, 1:], shard)
         valid = (tokens[:, 1:] != PAD).float()[..., None]  # the steps that predict a token, <eos> included
         # Xu et al. add the regulariser to the caption's summed log-likelihood; our CE is a mean over
         # tokens, so the term is divided by the caption's length to keep their balance between the two.
-        coverage = (((1.0 - (alphas * valid).sum(1)) ** 2).sum(-1) / valid.sum((1, 2))).mean()
+        per_caption = ((1.0 - (alphas * valid).sum(1)) ** 2).sum(-1) / valid.sum((1, 2))
+        coverage = per_caption.mean() if shard is None else shard.share(per_caption.sum(), shard.total)
         return {"loss": ce + ATTENTION_REGULARISER * coverage, "ce": ce, "coverage": coverage}
 
 
@@ -167,8 +179,12 @@ class RelationalLayer(nn.Module):
         pair_known = (known[:, :, None] & known[:, None, :])[:, None]
         bias = self.geometry(geometry).permute(0, 3, 1, 2) * pair_known  # (B, heads, L, L)
         bias = bias.masked_fill(pad[:, None, None, :], -torch.inf)
-        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=bias,
-                                                  dropout_p=self.drop.p if self.training else 0.0)
+        if b:
+            attended = F.scaled_dot_product_attention(q, k, v, attn_mask=bias,
+                                                      dropout_p=self.drop.p if self.training else 0.0)
+        else:  # no rows (under torchrun, a rank's empty share of a last batch): the same in plain ops,
+            # whose backward still reaches the geometry bias (SDPA's leaves it without a gradient then)
+            attended = torch.softmax(q @ k.transpose(-2, -1) / math.sqrt(q.shape[-1]) + bias, dim=-1) @ v
         x = self.norms[0](x + self.drop(self.out(attended.transpose(1, 2).reshape(b, n, d))))
         return self.norms[1](x + self.drop(self.ff(x)))
 
@@ -213,17 +229,18 @@ class RFCM(nn.Module):
         h = self.embed(tokens) + self.text_pos[:, :t]
         causal = torch.triu(torch.ones(t, t, dtype=torch.bool, device=tokens.device), 1)
         for layer in self.decoder:
-            h = layer(h, enc.memory, tgt_mask=causal, tgt_key_padding_mask=tokens == PAD,
-                      memory_key_padding_mask=enc.memory_pad)
+            h = layer(h, enc.memory, tgt_mask=causal, tgt_key_padding_mask=key_padding(tokens == PAD),
+                      memory_key_padding_mask=key_padding(enc.memory_pad))
         return self.head(h), h
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
 
-    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
+        """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""
         enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _ = self.decode(enc, tokens[:, :-1])
-        ce = token_cross_entropy(logits, tokens[:, 1:])
+        ce = token_cross_entropy(logits, tokens[:, 1:], shard)
         return {"loss": ce, "ce": ce}

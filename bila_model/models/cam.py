@@ -19,10 +19,14 @@ encoder's features are what the captioner's image tokens are made of.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+if TYPE_CHECKING:
+    from bila_model.distributed import Shard
 
 
 @dataclass(frozen=True)
@@ -98,8 +102,13 @@ class CollisionAttentionModel(nn.Module):
         return CamOutput(features, t, target_map, attention.squeeze(1), attention_logit, logit)
 
     @staticmethod
-    def loss(out: CamOutput, label: torch.Tensor) -> torch.Tensor:
-        """BCE of the perception branch plus BCE of the attention branch (as in ABN)."""
+    def loss(out: CamOutput, label: torch.Tensor, shard: Shard | None = None) -> torch.Tensor:
+        """BCE of the perception branch plus BCE of the attention branch (as in ABN), means over the batch;
+        with ``shard``, this rank's share of the global batch's (see `bila_model.distributed`)."""
         y = label.float()
-        return F.binary_cross_entropy_with_logits(out.logit, y) + F.binary_cross_entropy_with_logits(
-            out.attention_logit, y)
+        if shard is None:
+            return F.binary_cross_entropy_with_logits(out.logit, y) + F.binary_cross_entropy_with_logits(
+                out.attention_logit, y)
+        total = (F.binary_cross_entropy_with_logits(out.logit, y, reduction="sum")
+                 + F.binary_cross_entropy_with_logits(out.attention_logit, y, reduction="sum"))
+        return shard.share(total, shard.total)

@@ -4,7 +4,8 @@ The encoder runs once per sample (``model.encode``); each step runs the decoder
 for the newest position (``model.decode_step``) and, when a datastore is given, mixes
 p_knn of the last position's z_t into the model's distribution, for every
 hypothesis of the beam (the authors' code ran the whole CNN again at every step
-and parsed, then ignored, its beam options).
+and parsed, then ignored, its beam options). Decoding runs on the device of the
+encoder's outputs, the datastore's search on the device of its keys.
 """
 
 from __future__ import annotations
@@ -54,9 +55,9 @@ def generate(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastor
 
 
 def _greedy(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
-    b = enc.memory.shape[0]
-    tokens = torch.full((b, 1), BOS, dtype=torch.long)
-    done = torch.zeros(b, dtype=torch.bool)
+    b, device = enc.memory.shape[0], enc.memory.device
+    tokens = torch.full((b, 1), BOS, dtype=torch.long, device=device)
+    done = torch.zeros(b, dtype=torch.bool, device=device)
     for _ in range(options.max_len - 1):
         nxt = next_log_probs(model, enc, tokens, options, datastore).argmax(-1)
         nxt = torch.where(done, torch.full_like(nxt, PAD), nxt)
@@ -69,29 +70,30 @@ def _greedy(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore
 
 def _beam(model: CaptionModel, enc: Encoded, options: DecodeOptions, datastore: Datastore | None) -> list[list[int]]:
     """Beam search with length-normalised scores; finished hypotheses keep their score."""
-    b, w = enc.memory.shape[0], options.beam
+    b, w, device = enc.memory.shape[0], options.beam, enc.memory.device
     big = enc.repeat(w)
-    tokens = torch.full((b * w, 1), BOS, dtype=torch.long)
-    scores = torch.zeros(b, w)
+    tokens = torch.full((b * w, 1), BOS, dtype=torch.long, device=device)
+    scores = torch.zeros(b, w, device=device)
     scores[:, 1:] = -torch.inf  # all beams start identical: expand only the first
-    finished = torch.zeros(b * w, dtype=torch.bool)
+    finished = torch.zeros(b * w, dtype=torch.bool, device=device)
+    offsets = torch.arange(b, device=device)[:, None] * w
     for _ in range(options.max_len - 1):
         log_p = next_log_probs(model, big, tokens, options, datastore)  # (b*w, V)
         v = log_p.shape[-1]
         # A finished hypothesis only extends with <pad> at no cost.
-        pad_row = torch.full((v,), -torch.inf)
+        pad_row = torch.full((v,), -torch.inf, device=device)
         pad_row[PAD] = 0.0
         log_p = torch.where(finished[:, None], pad_row, log_p)
         total = (scores.reshape(-1, 1) + log_p).reshape(b, w * v)
         scores, flat = total.topk(w, dim=-1)
-        origin = flat // v + torch.arange(b)[:, None] * w
+        origin = flat // v + offsets
         nxt = (flat % v).reshape(-1)
         tokens = torch.cat([tokens[origin.reshape(-1)], nxt[:, None]], dim=1)
         finished = finished[origin.reshape(-1)] | (nxt == EOS) | (nxt == PAD)
         if finished.all():
             break
     lengths = ((tokens[:, 1:] != PAD) & (tokens[:, 1:] != EOS)).sum(1).clamp(min=1).reshape(b, w).float()
-    best = (scores / lengths).argmax(-1) + torch.arange(b) * w
+    best = (scores / lengths).argmax(-1) + offsets[:, 0]
     return [_strip(tokens[i, 1:].tolist()) for i in best.tolist()]
 
 

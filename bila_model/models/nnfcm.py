@@ -32,13 +32,16 @@ Loss: 0.9 cross-entropy + 5 InfoNCE, as in the paper.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from bila_model.data import PAD
+
+if TYPE_CHECKING:  # only the type: a shard's methods do the collectives
+    from bila_model.distributed import Shard
 
 IMAGE_GRID = 7
 """Image tokens per side."""
@@ -65,6 +68,13 @@ class CaptionerConfig:
         return asdict(self)
 
 
+def key_padding(pad: torch.Tensor | None) -> torch.Tensor | None:
+    """``pad`` as an attention key padding mask, or None for a batch of no rows: torch's attention cannot
+    reshape a mask of no rows, and there is nothing to mask (under torchrun a rank's share of a last
+    batch may be empty, and it still runs its forward and backward with the others)."""
+    return pad if pad is not None and pad.shape[0] else None
+
+
 def roi_pool(features: torch.Tensor, boxes: torch.Tensor, image_size: int, grid: int = 2) -> torch.Tensor:
     """Bilinear region features (B, K, C * grid * grid) of pixel ``boxes`` (B, K, 4) on ``features``.
 
@@ -73,6 +83,7 @@ def roi_pool(features: torch.Tensor, boxes: torch.Tensor, image_size: int, grid:
     here without torchvision.
     """
     b, k, _ = boxes.shape
+    c = features.shape[1]
     steps = (torch.arange(grid, dtype=boxes.dtype, device=boxes.device) + 0.5) / grid
     x = boxes[..., 0:1] + (boxes[..., 2:3] - boxes[..., 0:1]) * steps  # (B, K, grid)
     y = boxes[..., 1:2] + (boxes[..., 3:4] - boxes[..., 1:2]) * steps
@@ -80,7 +91,7 @@ def roi_pool(features: torch.Tensor, boxes: torch.Tensor, image_size: int, grid:
     gy = y[:, :, :, None].expand(b, k, grid, grid)
     lattice = torch.stack([gx, gy], dim=-1) / image_size * 2 - 1  # normalised to [-1, 1]
     sampled = F.grid_sample(features, lattice.reshape(b, k * grid, grid, 2), align_corners=False)
-    return sampled.reshape(b, -1, k, grid, grid).permute(0, 2, 1, 3, 4).reshape(b, k, -1)
+    return sampled.reshape(b, c, k, grid, grid).permute(0, 2, 1, 3, 4).reshape(b, k, c * grid * grid)
 
 
 class CrossBlock(nn.Module):
@@ -99,7 +110,8 @@ class CrossBlock(nn.Module):
     def forward(self, x: torch.Tensor, context: torch.Tensor, pad: torch.Tensor | None = None) -> torch.Tensor:
         x = self.norms[0](x + self.drop(self.cross(x, context, context, need_weights=False)[0]))
         x = self.norms[1](x + self.drop(self.ffs[0](x)))
-        x = self.norms[2](x + self.drop(self.self_attn(x, x, x, key_padding_mask=pad, need_weights=False)[0]))
+        x = self.norms[2](x + self.drop(self.self_attn(x, x, x, key_padding_mask=key_padding(pad),
+                                                        need_weights=False)[0]))
         return self.norms[3](x + self.drop(self.ffs[1](x)))
 
 
@@ -115,7 +127,7 @@ class DecoderBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, memory: torch.Tensor, memory_pad: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        z = self.norms[0](x + self.drop(self.cross(x, memory, memory, key_padding_mask=memory_pad,
+        z = self.norms[0](x + self.drop(self.cross(x, memory, memory, key_padding_mask=key_padding(memory_pad),
                                                    need_weights=False)[0]))
         return self.norms[1](z + self.drop(self.ff(z))), z
 
@@ -193,7 +205,9 @@ class CaptionModel(Protocol):
         """Logits (B, V) and datastore states (B, d) of the last position only (for decoding)."""
         ...
 
-    def __call__(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]: ...
+    def __call__(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
+        """Teacher-forced loss terms ("loss" and its parts); with ``shard``, this rank's shares."""
+        ...
 
 
 class NNFCM(nn.Module):
@@ -247,7 +261,7 @@ class NNFCM(nn.Module):
         mask[:p, p:] = True  # the prefix does not see the text
         mask[p:, p:] = torch.triu(torch.ones(t, t, dtype=torch.bool, device=tokens.device), 1)
         pad = torch.cat([torch.zeros(b, p, dtype=torch.bool, device=tokens.device), tokens == PAD], dim=1)
-        h_mul = self.multimodal(x, src_mask=mask, src_key_padding_mask=pad)[:, p:]
+        h_mul = self.multimodal(x, src_mask=mask, src_key_padding_mask=key_padding(pad))[:, p:]
         h, z = h_mul, h_mul
         for block in self.camd:
             h, z = block(h, enc.memory, enc.memory_pad)
@@ -268,13 +282,17 @@ class NNFCM(nn.Module):
             h, z = block(h, enc.memory, enc.memory_pad)
         return self.head(h)[:, 0], z[:, 0]
 
-    def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """Teacher-forced loss terms for a batch with ``tokens`` (B, T) starting with <bos>."""
+    def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
+        """Teacher-forced loss terms for a batch with ``tokens`` (B, T) starting with <bos>.
+
+        With ``shard`` (several processes), ``batch`` is this rank's rows of a global batch and
+        each term is this rank's share of the global batch's (see `bila_model.distributed`).
+        """
         enc = encode_batch(self, batch)
         tokens = batch["tokens"]
         logits, _ = self.decode(enc, tokens[:, :-1])
-        ce = token_cross_entropy(logits, tokens[:, 1:])
-        nce = info_nce(*self.contrast(enc, tokens[:, :-1]), self.logit_scale)
+        ce = token_cross_entropy(logits, tokens[:, 1:], shard)
+        nce = info_nce(*self.contrast(enc, tokens[:, :-1]), self.logit_scale, shard)
         loss = self.config.lambda_ce * ce + self.config.lambda_nce * nce
         return {"loss": loss, "ce": ce, "nce": nce}
 
@@ -296,15 +314,35 @@ def encode_batch(model: CaptionModel, batch: dict[str, torch.Tensor]) -> Encoded
     return model.encode(*(batch[k] for k in INPUTS))
 
 
-def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor) -> torch.Tensor:
-    """Mean cross-entropy of logits (B, T, V) against gold next tokens (B, T), padding ignored."""
-    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), gold.reshape(-1), ignore_index=PAD)
+def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor, shard: Shard | None = None) -> torch.Tensor:
+    """Mean cross-entropy of logits (B, T, V) against gold next tokens (B, T), padding ignored.
+
+    With ``shard``: this rank's share of the mean over the tokens of the whole global batch.
+    """
+    logits, gold = logits.reshape(-1, logits.shape[-1]), gold.reshape(-1)
+    if shard is None:
+        return F.cross_entropy(logits, gold, ignore_index=PAD)
+    total = F.cross_entropy(logits, gold, ignore_index=PAD, reduction="sum")
+    return shard.share(total, (gold != PAD).sum())
 
 
-def info_nce(image: torch.Tensor, text: torch.Tensor, logit_scale: torch.Tensor) -> torch.Tensor:
-    """Symmetric InfoNCE over the batch: matching image/text pairs on the diagonal."""
+def info_nce(image: torch.Tensor, text: torch.Tensor, logit_scale: torch.Tensor, shard: Shard | None = None
+             ) -> torch.Tensor:
+    """Symmetric InfoNCE over the batch: matching image/text pairs on the diagonal.
+
+    With ``shard``, the negatives are the whole global batch's (gathered from every rank,
+    gradients included) and the result is this rank's share: its images against every
+    text and its texts against every image.
+    """
     image = F.normalize(image, dim=-1)
     text = F.normalize(text, dim=-1)
-    logits = image @ text.T * logit_scale.clamp(max=4.6052).exp()  # temperature >= 0.01
-    labels = torch.arange(len(image), device=image.device)
-    return 0.5 * (F.cross_entropy(logits, labels) + F.cross_entropy(logits.T, labels))
+    scale = logit_scale.clamp(max=4.6052).exp()  # temperature >= 0.01
+    if shard is None:
+        logits = image @ text.T * scale
+        labels = torch.arange(len(image), device=image.device)
+        return 0.5 * (F.cross_entropy(logits, labels) + F.cross_entropy(logits.T, labels))
+    all_image, all_text = shard.gather(image), shard.gather(text)
+    labels = torch.arange(shard.start, shard.stop, device=image.device)
+    rows = F.cross_entropy(image @ all_text.T * scale, labels, reduction="sum")
+    cols = F.cross_entropy(text @ all_image.T * scale, labels, reduction="sum")
+    return shard.share(0.5 * (rows + cols), shard.total)
