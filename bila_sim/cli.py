@@ -61,11 +61,14 @@ def _generate(args: argparse.Namespace) -> None:
         except ValueError:
             raise ConfigError(f"--part {args.part!r}: write it as I/N, e.g. 0/4") from None
         part = (i, n)
-    summary = generate(args.out, args.episodes, args.workers, args.seed, config, part=part)
+    summary = generate(args.out, args.episodes, args.workers, args.seed, config, part=part, ray_address=args.ray)
     print("\n".join(summary.lines()))
-    if part is not None:
-        print(f"part {part[0]}/{part[1]} done; gather every part's shards in one folder and run the same "
-              "command there without --part to write the manifest and splits")
+    if part is not None and summary.missing:
+        print(f"part {part[0]}/{part[1]} done; {len(summary.missing)} shard(s) of the dataset are not in {args.out} "
+              f"yet (e.g. {summary.missing[0]}): the part that finishes last there writes the manifest and splits "
+              "(parts made on other disks: copy their shards here and run the same command again)")
+    elif part is not None:
+        print(f"part {part[0]}/{part[1]} done; every shard of the dataset is present: wrote the manifest and splits")
 
 
 def _validate(args: argparse.Namespace) -> None:
@@ -78,10 +81,19 @@ def _show(args: argparse.Namespace) -> None:
     from bila_sim.data import DatasetDir, replay_frames
     from bila_sim.viz import episode_sheet
 
-    episode = DatasetDir(args.dir).record(args.episode)
-    report, frames = replay_frames(args.dir, args.episode, (episode.first_hit_step, episode.steps - 1))
-    episode_sheet(episode, frames, report.agrees, args.out)
-    print(f"wrote {args.out} (episode {args.episode})")
+    if not args.out and not args.video:
+        raise ConfigError("show needs --out F.png (the sheet), --video F.webm (the clip), or both")
+    if args.out:
+        episode = DatasetDir(args.dir).record(args.episode)
+        report, frames = replay_frames(args.dir, args.episode, (episode.first_hit_step, episode.steps - 1))
+        episode_sheet(episode, frames, report.agrees, args.out)
+        print(f"wrote {args.out} (episode {args.episode})")
+    if args.video:
+        from bila_sim.data.browse import episode_clip
+
+        info, report = episode_clip(args.dir, args.episode, args.video)
+        print(f"wrote {args.video} (episode {args.episode}: {info.frames} frames, {info.seconds:.1f} s at half "
+              f"speed, {info.codec}, {info.bytes / 1e3:.0f} kB; replay {'agrees' if report.agrees else 'DIFFERS'})")
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -97,6 +109,19 @@ def _card(args: argparse.Namespace) -> None:
 
     write_card(args.dir, args.out)
     print(f"wrote {args.out}")
+
+
+def _browse(args: argparse.Namespace) -> None:
+    from bila_sim.data.browse import browse
+
+    summary = browse(args.dir, args.out, args.run or (), args.split, args.limit, not args.no_clips, args.workers)
+    print("\n".join(summary.lines()))
+
+
+def _export(args: argparse.Namespace) -> None:
+    from bila_sim.data.export import export
+
+    print("\n".join(export(args.dir, args.out, args.format, args.split).lines()))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,13 +140,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("generate", help="generate a dataset of episodes (parallel, resumable)")
     p.add_argument("--out", required=True, help="dataset folder (created; re-run the same command to resume)")
     p.add_argument("--episodes", type=int, required=True, help="number of episode attempts")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    p.add_argument("--workers", type=int, help=f"worker processes (default: the cores, {os.cpu_count()} here; with "
+                   "--ray: one per CPU of the cluster, and the CPUs of a local Ray instance)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py; default: built-in)")
     p.add_argument("--attention", choices=list(attention_providers()),
                    help="attention provider of the placement policy (overrides the configuration)")
     p.add_argument("--cam-run", help="with --attention cam: the trained CAM run folder")
-    p.add_argument("--part", help="I/N: make only shards s with s %% N == I (one machine of N), no index")
+    p.add_argument("--part", help="I/N: make only shards s with s %% N == I (one machine or scheduler task of N, "
+                   "e.g. a SLURM array on shared storage); the part that finds every shard present writes the index")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="make the shards on Ray actors, one per CPU: with no ADDRESS on a new local Ray instance, "
+                   "else on that cluster (host:port, auto, ray://host:10001); needs bila[ray]")
     p.set_defaults(func=_generate)
     p = sub.add_parser("validate", help="check a dataset's schema, checksums, counts and splits")
     p.add_argument("dir", help="dataset folder")
@@ -129,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="write a picture of one episode")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--episode", type=int, required=True, help="episode index")
-    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--out", help="PNG file to write (the sheet)")
+    p.add_argument("--video", help="video file to write: the placement re-simulated, .webm (VP9) or .mp4 (H.264)")
     p.set_defaults(func=_show)
     p = sub.add_parser("replay", help="re-simulate one episode and compare its events with the stored ones")
     p.add_argument("dir", help="dataset folder")
@@ -139,6 +170,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--out", required=True, help="Markdown file to write, e.g. data_cards/NAME.md")
     p.set_defaults(func=_card)
+    p = sub.add_parser("browse", help="write a static site of a dataset and of captioner runs' outputs")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--out", required=True, help="folder of the site (created; clips in it are reused)")
+    p.add_argument("--run", action="extend", nargs="+", metavar="RUN",
+                   help="captioner run folders, evaluated (one or more; repeatable)")
+    p.add_argument("--split", help="only the episodes of this split (NAME or NAME/PART, e.g. caption/test)")
+    p.add_argument("--limit", type=int, help="only the first N episodes")
+    p.add_argument("--no-clips", action="store_true", help="write no clips (no re-simulation)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes rendering clips "
+                   "(default: cores)")
+    p.set_defaults(func=_browse)
+    p = sub.add_parser("export", help="write a dataset in another tool's format (hf: a Hugging Face parquet folder)")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--format", required=True, help="hf (Hugging Face datasets: parquet, images as Image features)")
+    p.add_argument("--out", required=True, help="folder to write (must not exist yet)")
+    p.add_argument("--split", action="append", help="only this split of splits.json (repeatable; default: all)")
+    p.set_defaults(func=_export)
     p = sub.add_parser("assets", help="re-bake the object meshes and manifest (byte-for-byte reproducible)")
     p.add_argument("--out", help="folder to bake into (default: the package's assets/)")
     p.set_defaults(func=_assets)

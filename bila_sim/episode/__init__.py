@@ -16,4 +16,16 @@ __all__ = [
     "ATTENTION_ENTRY_POINTS", "ActionResult", "AttentionProvider", "ContactRecorder", "Episode", "EpisodeRejected",
     "GeometricAttention", "MotionOptions", "PlacementPolicy", "Plan", "act", "approach_path", "attention_providers",
     "derive_outcomes", "make_attention", "run_episode",
+    # the dm_env task (bila_sim/episode/task.py, docs/loading.md), imported on first use: it needs dm_env
+    "PlacementTask", "placement_reward", "plan_from_pixel",
 ]
+
+_TASK = ("PlacementTask", "placement_reward", "plan_from_pixel")
+
+
+def __getattr__(name: str):
+    if name in _TASK:  # `import bila_sim` stays free of dm_env and dm_control
+        from bila_sim.episode import task
+
+        return getattr(task, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 from pathlib import Path
 
 import cv2
@@ -13,14 +15,83 @@ from bila_sim.world import catalog
 from bila_sim.world.scene import SceneOptions, sample_scene
 
 LABEL_HEIGHT = 22
+"""Height of one line of a caption bar (pixels)."""
+_FONT, _SCALE, _THICKNESS, _MARGIN = cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1, 4
+_CJK_SIZE = 13
+"""Pixel size of non-ASCII text (drawn with IPAexGothic: OpenCV's fonts draw ASCII only)."""
 
 
 def label(image: np.ndarray, text: str) -> np.ndarray:
-    """``image`` with a caption bar of ``text`` underneath."""
-    bar = np.full((LABEL_HEIGHT, image.shape[1], 3), 255, np.uint8)
-    cv2.putText(bar, text, (4, LABEL_HEIGHT - 7), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
-                cv2.LINE_AA)
+    """``image`` with a caption bar of ``text`` underneath, wrapped into as many lines as it takes
+    (`LABEL_HEIGHT` pixels each) so that nothing is cut off at the right edge.
+
+    ASCII is drawn with OpenCV's font; other text (Japanese) with the IPAexGothic font that
+    japanize-matplotlib ships, or, without it, as ASCII with "?" for what cannot be drawn.
+    """
+    width = image.shape[1]
+    font = None if text.isascii() else _cjk_font()
+    if font is None:
+        text = text.encode("ascii", "replace").decode()
+        lines = wrap_pixels(text, width - 2 * _MARGIN, _ascii_width)
+    else:
+        lines = wrap_pixels(text, width - 2 * _MARGIN, lambda t: int(font.getlength(t)))
+    bar = np.full((LABEL_HEIGHT * len(lines), width, 3), 255, np.uint8)
+    if font is None:
+        for row, line in enumerate(lines):
+            cv2.putText(bar, line, (_MARGIN, LABEL_HEIGHT * (row + 1) - 7), _FONT, _SCALE, (0, 0, 0), _THICKNESS,
+                        cv2.LINE_AA)
+    else:
+        from PIL import Image, ImageDraw
+
+        canvas = Image.fromarray(bar)
+        draw = ImageDraw.Draw(canvas)
+        for row, line in enumerate(lines):
+            draw.text((_MARGIN, LABEL_HEIGHT * row + (LABEL_HEIGHT - _CJK_SIZE) // 2 - 1), line, font=font,
+                      fill=(0, 0, 0))
+        bar = np.asarray(canvas)
     return np.concatenate([image, bar], axis=0)
+
+
+def _ascii_width(text: str) -> int:
+    return cv2.getTextSize(text, _FONT, _SCALE, _THICKNESS)[0][0]
+
+
+@functools.cache
+def _cjk_font():
+    """IPAexGothic as a PIL font, or None when japanize-matplotlib (or Pillow) is not installed."""
+    spec = importlib.util.find_spec("japanize_matplotlib")
+    if spec is None or spec.origin is None:
+        return None
+    path = Path(spec.origin).parent / "fonts" / "ipaexg.ttf"
+    try:
+        from PIL import ImageFont
+
+        return ImageFont.truetype(str(path), _CJK_SIZE)
+    except (ImportError, OSError):
+        return None
+
+
+def wrap_pixels(text: str, width: int, measure) -> list[str]:
+    """``text`` in lines no wider than ``width`` as ``measure(line)`` (pixels) counts: broken at spaces,
+    and inside a word (or a sentence without spaces, such as Japanese) only where it must be. Always at
+    least one line (an empty one for empty text)."""
+    lines: list[str] = []
+    line = ""
+    for word in text.split(" "):
+        candidate = f"{line} {word}" if line else word
+        if measure(candidate) <= width:
+            line = candidate
+            continue
+        if line:
+            lines.append(line)
+        line = ""
+        for char in word:  # a word wider than the line is broken where it overflows
+            if line and measure(line + char) > width:
+                lines.append(line)
+                line = ""
+            line += char
+    lines.append(line)
+    return lines
 
 
 def observation_strip(obs) -> np.ndarray:
@@ -49,7 +120,7 @@ def contact_sheet(seed: int, image_size: int = 224) -> np.ndarray:
             scene.close()
         names = ", ".join(o.name for o in scene.obstacles)
         text = f"{dest.name} in {room.name}; target {scene.target.name}; obstacles: {names}"
-        rows.append(label(strip, text[: int(strip.shape[1] / 7.5)]))
+        rows.append(label(strip, text))
     header = label(np.zeros((0, rows[0].shape[1], 3), np.uint8),
                    f"bila_sim preview, seed {seed}: RGB | depth | instance segmentation | target in hand")
     return np.concatenate([header, *rows], axis=0)

@@ -37,6 +37,11 @@ def episode_sheet(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_
     out = Path(out)
     if not out.parent.is_dir():
         raise BilaError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
+    sheet_figure(episode, frames, replay_agrees).savefig(out, format="png", metadata={"Software": None})
+
+
+def sheet_figure(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_agrees: bool) -> Figure:
+    """The figure `episode_sheet` saves (1300 x 1100 pixels)."""
     index, hit, last = episode.index, episode.first_hit_step, episode.steps - 1
     frames = {str(k): v for k, v in frames.items()}
     names = episode.names
@@ -51,7 +56,7 @@ def episode_sheet(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_
         (f"after {last + 1} steps", frames[str(last)]),
     ]
     fig = Figure(figsize=(13, 11), dpi=100)  # no pyplot: no global backend, no figure to close
-    grid = fig.add_gridspec(4, 4, height_ratios=[1, 1, 1.0, 0.8], hspace=0.3, left=0.12, right=0.98,
+    grid = fig.add_gridspec(4, 4, height_ratios=[1, 1, 0.9, 1.0], hspace=0.3, left=0.12, right=0.98,
                             top=0.97, bottom=0.05)
     for i, (title, image) in enumerate(panels):
         ax = fig.add_subplot(grid[i // 4, i % 4])
@@ -76,24 +81,72 @@ def episode_sheet(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_
             lines += [(lang, ("- " if i == 0 else "  ") + part) for i, part in enumerate(wrapped)]
     for row, (lang, line) in enumerate(lines[:14]):
         text.text(0, 0.88 - row * 0.065, line, fontsize=8, va="top", fontproperties=ja if lang == "ja" else None)
-    _timeline(fig.add_subplot(grid[3, :]), episode, names)
-    fig.savefig(out, format="png", metadata={"Software": None})
+    _timeline(fig, grid[3, :], episode, names)
+    return fig
 
 
-def _timeline(ax, episode: EpisodeRecord, names: dict[int, str]) -> None:
-    """Contact events as bars (step on x), outcomes as labelled markers."""
-    pairs = sorted({(e.a, e.b) for e in episode.events})
-    for row, pair in enumerate(pairs):
-        for e in episode.events:
-            if (e.a, e.b) == pair:
-                ax.barh(row, max(e.offset - e.onset, 1), left=e.onset, height=0.6, color="tab:blue")
-    ax.set_yticks(range(len(pairs)), [f"{names.get(a, a)} / {names.get(b, b)}" for a, b in pairs], fontsize=7)
-    for o in episode.outcomes:
-        kind, subject, obj, step = o.kind, o.subject, o.object, o.step
-        ax.axvline(step, color="tab:red", lw=0.8, alpha=0.6)
-        label = f"{names.get(subject, subject)} {kind}" + (f" {names.get(obj, obj)}" if obj >= 0 else "")
-        ax.text(step, len(pairs) - 0.4, label, rotation=20, fontsize=7, color="tab:red")
+OUTCOME_VERBS = {"hit": "hits", "lands_on": "lands on", "knocks": "knocks", "tips_over": "tips over",
+                 "falls_off": "falls off", "rolls": "rolls", "pushed": "is pushed"}
+"""How an outcome kind reads between its subject and its object (in the timelines)."""
+
+
+def outcome_text(kind: str, subject: str, obj: str | None) -> str:
+    """One outcome as a short clause ("toy_block hits vase", "vase tips over")."""
+    return f"{subject} {OUTCOME_VERBS.get(kind, kind)}" + (f" {obj}" if obj else "")
+
+
+def timeline_rows(episode: EpisodeRecord, names: dict[int, str]) -> list[tuple[str, str, list[tuple[int, int]]]]:
+    """The timeline's rows, top to bottom: ("contact", "a / b", [(onset, offset), ...]) per pair of instances
+    in contact, then ("outcome", "n. what happened", [(step, step)]) per outcome, each on its own row so
+    that no two annotations share a line."""
+    rows = []
+    for a, b in sorted({(e.a, e.b) for e in episode.events}):
+        spans = [(e.onset, e.offset) for e in episode.events if (e.a, e.b) == (a, b)]
+        rows.append(("contact", f"{names.get(a, a)} / {names.get(b, b)}", spans))
+    for n, o in enumerate(episode.outcomes, 1):
+        text = outcome_text(o.kind, str(names.get(o.subject, o.subject)),
+                            str(names.get(o.object, o.object)) if o.object >= 0 else None)
+        rows.append(("outcome", f"{n}. {text}", [(o.step, o.step)]))
+    return rows
+
+
+def _timeline(fig: Figure, area, episode: EpisodeRecord, names: dict[int, str]) -> None:
+    """Contact events as bars and outcomes as markers, one row each, with the rows' labels in a column
+    of their own at the left, in a font small enough that the longest fits (and the rows don't touch)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    box = area.get_position(fig)
+    grid = fig.add_gridspec(1, 2, width_ratios=[0.26, 0.74], wspace=0.01, left=0.02, right=box.x1,
+                            bottom=box.y0, top=box.y1)
+    labels, ax = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
+    rows = timeline_rows(episode, names)
+    n = max(len(rows), 1)
+    for row, (kind, _, spans) in enumerate(rows):
+        y = n - 1 - row
+        for onset, offset in spans:
+            if kind == "contact":
+                ax.barh(y, max(offset - onset, 1), left=onset, height=0.6, color="tab:blue")
+            else:
+                ax.plot([onset], [y], marker="D", ms=5, color="tab:red")
+                ax.axhline(y, color="tab:red", lw=0.3, alpha=0.3)
     ax.axvline(episode.release_step, color="black", ls="--", lw=0.8)
-    ax.set_xlabel("physics step (2 ms) after the approach starts; dashed: grasp released", fontsize=8)
+    ax.set_yticks([])
+    ax.set_xlabel("physics step (2 ms) after the approach starts; dashed: grasp released; "
+                  "bars: contacts; diamonds: outcomes", fontsize=8)
     ax.set_xlim(0, max(episode.steps, 1))
-    ax.set_ylim(-0.6, max(len(pairs), 1) + 0.8)
+    ax.set_ylim(-0.6, n - 0.4)
+    labels.axis("off")
+    labels.set_ylim(-0.6, n - 0.4)
+    labels.set_xlim(0, 1)
+    canvas = FigureCanvasAgg(fig)  # a renderer to measure text with; no global backend is chosen
+    renderer = canvas.get_renderer()
+    column = labels.get_window_extent(renderer)
+    row_points = column.height / n * 72 / fig.dpi
+    size = min(7.0, 0.8 * row_points)
+    texts = [labels.text(0, n - 1 - row, text, fontsize=size, va="center", ha="left",
+                         color="tab:red" if kind == "outcome" else "black")
+             for row, (kind, text, _) in enumerate(rows)]
+    widest = max((t.get_window_extent(renderer).width for t in texts), default=0.0)
+    if widest > column.width:
+        for t in texts:
+            t.set_fontsize(size * column.width / widest * 0.98)

@@ -1,0 +1,267 @@
+"""Export a bila dataset folder for other tools (``bila-sim export DIR --format hf --out OUT``).
+
+``hf``: a Hugging Face ``datasets`` folder in the Hub's parquet layout. Each split of
+splits.json (``caption``, ``cam``, ``unseen_room``, ``unseen_objects``) is a configuration,
+a subfolder of parquet files ``{train,validation,test}-NNNNN-of-NNNNN.parquet`` (bila's
+``val`` part is the ``validation`` split, as ``datasets`` names it); ``README.md`` declares
+the configurations, so both of these open it::
+
+    datasets.load_dataset("parquet", data_dir="OUT/caption")   # one configuration
+    datasets.load_dataset("OUT", "caption")                     # by name, from README.md
+
+Columns: the images as ``Image`` features (PNG: rgb, target_rgb, segmentation,
+placement_map, attention x255; depth_mm and target_depth_mm as 16-bit PNG in
+millimetres, 0 where nothing was hit), the scalars and strings of the schema, the cameras
+as 3x3 / 4x4 arrays, the captions (all, and per language), and the outcome, instance and
+event lists with the field names of `bila_sim.Outcome`, `InstanceRecord` and
+`ContactEvent`. ``model_xml`` and ``initial_qpos`` (for replays) stay in the bila folder.
+``datasets`` is imported only here, when an export runs (an optional dependency).
+
+``lerobot`` is not offered: no release of the ``lerobot`` package installs beside bila's
+torch (docs/loading.md says why).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bila_sim.data.loader import episode_locations
+from bila_sim.data.schema import MANIFEST, SCHEMA_VERSION
+from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, ShardReader
+from bila_sim.data.splits import PARTS
+from bila_sim.errors import ConfigError, MissingDependencyError
+
+FORMATS = ("hf",)
+"""Export formats ``bila-sim export --format`` knows."""
+
+HF_SPLITS = {"train": "train", "val": "validation", "test": "test"}
+"""bila's part names and the split names of the exported folder."""
+
+ROWS_PER_FILE = 500
+"""Episodes per parquet file (about 100 MB at 224 px; one file's rows are encoded in memory)."""
+ROWS_PER_GROUP = 64
+"""Episodes per parquet row group (what a reader decodes at once)."""
+
+_PNG_IMAGES = ("rgb", "target_rgb", "segmentation", "placement_map", "attention")
+_DEPTH_IMAGES = {"depth_mm": "depth", "target_depth_mm": "target_depth"}
+
+NOT_AVAILABLE = {
+    "lerobot": "the lerobot package cannot be installed beside bila's torch (bila[model] needs torch "
+               ">=2.11; lerobot 0.4.4, the last for Python 3.11, needs torch <2.11, and lerobot 0.5+ needs "
+               "Python >=3.12 and torch <2.12)",
+}
+
+
+@dataclass
+class ExportReport:
+    """What an export wrote: rows per configuration and split."""
+
+    out: Path
+    format: str
+    rows: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        out = [f"wrote {self.out} ({self.format}): {len(self.rows)} configurations"]
+        for config, splits in self.rows.items():
+            out.append(f"  {config}: " + ", ".join(f"{split} {n}" for split, n in splits.items()))
+        return out
+
+
+def export(root: str | Path, out: str | Path, format: str = "hf", splits: list[str] | None = None,
+           rows_per_file: int = ROWS_PER_FILE) -> ExportReport:
+    """Export dataset folder ``root`` to a new folder ``out`` in ``format`` (see `FORMATS`);
+    ``splits`` limits it to those splits of splits.json (default: all)."""
+    if format in NOT_AVAILABLE:
+        raise ConfigError(f"export format {format!r} is not available: {NOT_AVAILABLE[format]}; "
+                          f"valid formats are: {', '.join(FORMATS)}")
+    if format not in FORMATS:
+        raise ConfigError(f"unknown export format {format!r}; valid formats are: {', '.join(FORMATS)}")
+    return export_hf(root, out, splits, rows_per_file)
+
+
+def _datasets():
+    try:
+        import datasets
+    except ImportError:
+        raise MissingDependencyError("the Hugging Face export needs the `datasets` package: "
+                                     "pip install 'bila[hf]' (or pip install datasets)") from None
+    if not hasattr(datasets, "List"):
+        raise MissingDependencyError(f"the Hugging Face export needs datasets 4.0 or newer (this is "
+                                     f"{datasets.__version__}): pip install 'bila[hf]'")
+    return datasets
+
+
+def hf_features():
+    """The ``datasets.Features`` of an exported episode row."""
+    ds = _datasets()
+    value, seq = ds.Value, ds.List
+    return ds.Features({
+        "index": value("int64"), "room": value("string"), "destination": value("string"),
+        "target": value("string"), "collision": value("bool"), "n_obstacles": value("uint8"),
+        **{name: ds.Image() for name in (*_PNG_IMAGES, *_DEPTH_IMAGES)},
+        "placement": seq(value("float64"), length=4), "placement_pixel": seq(value("float32"), length=2),
+        "placement_surface": value("uint8"), "placement_score": value("float32"),
+        "placement_mode": value("string"),
+        "head_intrinsics": ds.Array2D((3, 3), "float32"), "head_extrinsics": ds.Array2D((4, 4), "float32"),
+        "target_intrinsics": ds.Array2D((3, 3), "float32"), "target_extrinsics": ds.Array2D((4, 4), "float32"),
+        "steps": value("int32"), "release_step": value("int32"), "first_hit_step": value("int32"),
+        "captions_en": seq(value("string")), "captions_ja": seq(value("string")),
+        "captions": seq({"lang": value("string"), "text": value("string"), "stated": seq(value("int16"))}),
+        "outcomes": seq({"kind": value("string"), "subject": value("int16"), "object": value("int16"),
+                         "step": value("int32"), "cause": value("int16")}),
+        "instances": seq({"id": value("uint8"), "name": value("string"), "role": value("string"),
+                          "box": seq(value("float32"), length=4), "pixels": value("int32")}),
+        "events": seq({"a": value("uint8"), "b": value("uint8"), "onset": value("int32"), "offset": value("int32"),
+                       "peak_force": value("float32"), "location": seq(value("float32"), length=3)}),
+    })
+
+
+def _png(image: np.ndarray) -> dict[str, object]:
+    """An image feature's stored form: lossless PNG bytes (RGB, 8- or 16-bit grey)."""
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(image))
+    if not ok:  # pragma: no cover - cv2 encodes every uint8 / uint16 array
+        raise ConfigError(f"could not encode a {image.dtype} {image.shape} image as PNG")
+    return {"bytes": data.tobytes(), "path": None}
+
+
+def hf_row(reader: ShardReader, row: int) -> dict[str, object]:
+    """One exported row (images as PNG bytes) of the episode at ``row`` of a shard."""
+    r: EpisodeRecord = reader.record(row)
+    out: dict[str, object] = {
+        "index": r.index, "room": r.room, "destination": r.destination, "target": r.target,
+        "collision": r.collision, "n_obstacles": r.n_obstacles}
+    for name in _PNG_IMAGES:  # as stored: the record's attention is rescaled, so read it raw
+        out[name] = _png(reader.file[name][row])
+    for name, stored in _DEPTH_IMAGES.items():
+        out[name] = _png(reader.file[stored][row])
+    out.update({
+        "placement": r.placement.tolist(), "placement_pixel": r.placement_pixel.tolist(),
+        "placement_surface": r.placement_surface, "placement_score": r.placement_score,
+        "placement_mode": r.placement_mode,
+        "head_intrinsics": r.head_intrinsics, "head_extrinsics": r.head_extrinsics,
+        "target_intrinsics": r.target_intrinsics, "target_extrinsics": r.target_extrinsics,
+        "steps": r.steps, "release_step": r.release_step, "first_hit_step": r.first_hit_step,
+        "captions_en": r.texts("en"), "captions_ja": r.texts("ja"),
+        "captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated)} for c in r.captions],
+        "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step, "cause": o.cause}
+                     for o in r.outcomes],
+        "instances": [{"id": i.id, "name": i.name, "role": i.role, "box": list(i.box) if i.box else None,
+                       "pixels": i.pixels} for i in r.instances],
+        "events": [{"a": e.a, "b": e.b, "onset": e.onset, "offset": e.offset, "peak_force": e.peak_force,
+                    "location": list(e.location)} for e in r.events],
+    })
+    return out
+
+
+def export_hf(root: str | Path, out: str | Path, splits: list[str] | None = None,
+              rows_per_file: int = ROWS_PER_FILE) -> ExportReport:
+    """Write the Hugging Face folder of dataset ``root`` to ``out`` (which must not exist yet);
+    it is written under a temporary name and renamed when complete."""
+    ds = _datasets()
+    data = DatasetDir(root)
+    out = Path(out)
+    if out.exists():
+        raise ConfigError(f"{out} already exists; give a new folder to --out (or delete this one)")
+    if not out.parent.is_dir():
+        raise ConfigError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
+    if rows_per_file < 1:
+        raise ConfigError(f"rows_per_file={rows_per_file} must be at least 1")
+    table = data.splits()
+    # The captioning split first: the default configuration of the folder.
+    chosen = sorted(table, key=lambda s: s != "caption") if splits is None else list(dict.fromkeys(splits))
+    for name in chosen:
+        if name not in table:
+            raise ConfigError(f"unknown split {name!r}; {data.path} has the splits: {', '.join(sorted(table))}")
+    features = hf_features()
+    where = episode_locations(data)
+    missing = sorted({int(i) for c in chosen for part in table[c].values() for i in part} - set(where))
+    if missing:
+        raise DatasetError(f"{data.path}: splits.json lists episodes {missing[:5]} that no shard holds; "
+                           f"run `bila-sim validate {data.path}` and regenerate the missing shards")
+    tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
+    report = ExportReport(out, "hf")
+    readers: dict[str, ShardReader] = {}
+    bars = ds.is_progress_bar_enabled()
+    ds.disable_progress_bars()  # one bar per parquet file says nothing; the report says what was written
+    try:
+        tmp.mkdir()
+        for config in chosen:
+            (tmp / config).mkdir()
+            report.rows[config] = {}
+            for part in PARTS:
+                indices = [int(i) for i in table[config].get(part, [])]
+                split = HF_SPLITS[part]
+                report.rows[config][split] = len(indices)
+                n_files = math.ceil(len(indices) / rows_per_file)  # none for an empty part: `datasets`
+                # refuses a split of no rows, so the configuration simply lacks that split
+                for f in range(n_files):
+                    chunk = indices[f * rows_per_file:(f + 1) * rows_per_file]
+                    path = tmp / config / f"{split}-{f:05d}-of-{n_files:05d}.parquet"
+                    rows = []
+                    for index in chunk:
+                        file, row = where[index]
+                        if file not in readers:
+                            readers[file] = ShardReader(data.path / file)
+                        rows.append(hf_row(readers[file], row))
+                    columns = {name: [r[name] for r in rows] for name in features}
+                    ds.Dataset.from_dict(columns, features=features).to_parquet(path, batch_size=ROWS_PER_GROUP)
+        shutil.copyfile(data.path / MANIFEST, tmp / "bila_manifest.json")
+        (tmp / "README.md").write_text(_card(data, chosen, report), encoding="utf-8")
+        os.replace(tmp, out)
+    finally:
+        if bars:
+            ds.enable_progress_bars()
+        for reader in readers.values():
+            reader.close()
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return report
+
+
+def _card(data: DatasetDir, configs: list[str], report: ExportReport) -> str:
+    """README.md: the configurations (YAML header the ``datasets`` loader reads) and what they hold."""
+    yaml = ["---", "configs:"]
+    for config in [c for c in configs if any(report.rows[c].values())]:
+        yaml.append(f"- config_name: {config}")
+        if config == configs[0]:
+            yaml.append("  default: true")
+        yaml.append("  data_files:")
+        for split, n in report.rows[config].items():
+            if n:
+                yaml += [f"  - split: {split}", f"    path: {config}/{split}-*.parquet"]
+    yaml.append("---")
+    m = data.manifest
+    counts = "\n".join(f"| `{c}` | " + " | ".join(str(report.rows[c][s]) for s in HF_SPLITS.values()) + " |"
+                       for c in configs)
+    body = f"""
+# bila episodes
+
+Exported by `bila-sim export` from a bila dataset (schema version {SCHEMA_VERSION}, seed {m.get('seed')},
+{m.get('episodes')} episodes, {m.get('collisions')} collisions). `bila_manifest.json` is its manifest: the
+whole configuration that generated it. Each configuration is one of bila's splits; its `validation` split is
+bila's `val` part (a part with no episodes is no split).
+
+| configuration | train | validation | test |
+|---|---|---|---|
+{counts}
+
+```python
+import datasets
+caption = datasets.load_dataset("parquet", data_dir="path/to/this/folder/{configs[0]}")
+row = caption["train"][0]   # row["rgb"]: a PIL image; row["captions_en"], row["outcomes"], ...
+```
+
+Images are PNG; `depth_mm` and `target_depth_mm` are 16-bit, millimetres along the optical axis, 0 where
+nothing was hit; `attention` is the policy's map x255. Instance ids (outcome subjects and objects,
+segmentation labels): 0 room, 1 destination, 2 hand, 3 forearm, 4 target, 5 and up the obstacles.
+"""
+    return "\n".join(yaml) + "\n" + body

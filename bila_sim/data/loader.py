@@ -1,0 +1,235 @@
+"""A map-style dataset over a bila folder, for PyTorch's ``DataLoader`` (and anything like it).
+
+`EpisodeDataset(root, split, part, fields)` holds the episodes of one part of one split
+(or every stored episode) and returns each as a dict of the chosen fields: numpy arrays
+and Python scalars, strings and lists, decoded as `bila_sim.EpisodeRecord` decodes them
+(depth in metres, attention in [0, 1], typed outcome / instance / event / caption lists).
+It never imports torch: a map-style dataset only needs ``__len__`` and ``__getitem__``.
+
+Workers: the object holds paths and row numbers only. Shard files are opened lazily, by
+the process that reads them (a process id check), so a ``DataLoader(num_workers=N)``
+works under fork, spawn and forkserver alike: pickling it (spawn, forkserver) carries
+no open file, and a forked worker never touches the HDF5 handles its parent opened.
+
+Batching: fixed-size fields batch with torch's ``default_collate``; the variable-length
+ones (`VARIABLE_FIELDS`) do not, so pass ``collate_fn=bila_sim.data.collate`` (or
+``dataset.collate``), which keeps those as per-episode lists. docs/loading.md has the
+example.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bila_sim.data.schema import FIXED, IMAGES, SCALARS, depth_from_mm
+from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
+from bila_sim.data.splits import PARTS
+from bila_sim.errors import ConfigError
+from bila_sim.facts import ContactEvent
+from bila_sim.language import Caption
+
+IMAGE_FIELDS = tuple(IMAGES)
+"""rgb, depth (m, float32, inf: nothing hit), segmentation, target_rgb, target_depth (m),
+placement_map (uint8, 255 inside), attention (float32 in [0, 1]): (H, W[, 3]) arrays."""
+SCALAR_FIELDS = tuple(SCALARS)
+"""index, collision, n_obstacles, steps, release_step, first_hit_step, placement_score,
+placement_surface: Python bool / int / float."""
+STRING_FIELDS = ("room", "destination", "target", "placement_mode", "model_xml")
+ARRAY_FIELDS = tuple(FIXED)
+"""placement (x, y, z, yaw), placement_pixel (u, v), head/target intrinsics (3, 3) and
+extrinsics (4, 4): fixed-shape arrays."""
+VARIABLE_FIELDS = ("initial_qpos", "instances", "events", "outcomes", "captions", "captions_en", "captions_ja")
+"""Fields whose length varies by episode: `InstanceRecord`, `ContactEvent`, `Outcome` and
+`Caption` tuples, the caption texts of one language, the settled state."""
+FIELDS = (*IMAGE_FIELDS, *SCALAR_FIELDS, *STRING_FIELDS, *ARRAY_FIELDS, *VARIABLE_FIELDS)
+"""Every field an `EpisodeDataset` can return, by the `EpisodeRecord` attribute it matches."""
+DEFAULT_FIELDS = ("index", "rgb", "depth", "segmentation", "target_rgb", "collision", "captions_en")
+
+_INHERITED: list[dict[str, ShardReader]] = []
+"""Readers a forked process inherited from its parent: kept referenced and never used or
+closed in the child (HDF5 handles must not cross a fork)."""
+
+
+def episode_locations(data: DatasetDir) -> dict[int, tuple[str, int]]:
+    """Shard file name and row of every stored episode of ``data``, by episode index."""
+    out: dict[int, tuple[str, int]] = {}
+    for shard in data.manifest["shards"]:
+        with ShardReader(data.path / shard["file"]) as reader:
+            for row, index in enumerate(reader.column("index").tolist()):
+                out[int(index)] = (shard["file"], row)
+    return out
+
+
+def split_indices(data: DatasetDir, split: str | None, part: str | None) -> list[int]:
+    """Episode indices of ``split``/``part`` as splits.json lists them (``split=None``: every
+    stored episode, by index); a `ConfigError` naming the valid choices otherwise."""
+    if split is None:
+        return sorted(i for s in data.manifest["shards"] for i in _shard_indices(data, s["file"]))
+    splits = data.splits()
+    if split not in splits:
+        raise ConfigError(f"unknown split {split!r}; {data.path} has the splits: {', '.join(sorted(splits))} "
+                          "(or split=None for every episode)")
+    if part not in splits[split]:
+        raise ConfigError(f"unknown part {part!r} of split {split!r}; valid parts are: {', '.join(PARTS)}")
+    return [int(i) for i in splits[split][part]]
+
+
+def _shard_indices(data: DatasetDir, file: str) -> list[int]:
+    with ShardReader(data.path / file) as reader:
+        return [int(i) for i in reader.column("index").tolist()]
+
+
+def check_fields(fields: Iterable[str]) -> tuple[str, ...]:
+    """``fields`` as a tuple, or a `ConfigError` naming the first unknown one and the valid ones."""
+    if isinstance(fields, str):
+        fields = (fields,)
+    fields = tuple(fields)
+    for name in fields:
+        if name not in FIELDS:
+            raise ConfigError(f"unknown field {name!r}; valid fields are: {', '.join(FIELDS)}")
+    if not fields:
+        raise ConfigError(f"no fields asked for; name at least one of: {', '.join(FIELDS)}")
+    return fields
+
+
+class EpisodeDataset:
+    """Episodes of one part of one split of a bila dataset folder, as dicts of ``fields``.
+
+    ``split`` is a key of splits.json (``caption``, ``cam``, ``unseen_room``,
+    ``unseen_objects``) and ``part`` one of train / val / test; ``split=None`` takes every
+    stored episode by index. Item ``i`` is episode ``dataset.indices[i]``; ``transform``
+    (picklable, for worker processes) is applied to each item's dict.
+    """
+
+    def __init__(self, root: str | Path, split: str | None = "caption", part: str | None = "train",
+                 fields: Sequence[str] = DEFAULT_FIELDS,
+                 transform: Callable[[dict[str, Any]], Any] | None = None) -> None:
+        self.fields = check_fields(fields)
+        data = DatasetDir(root)
+        self.root = data.path
+        self.split, self.part = split, part
+        self.indices = split_indices(data, split, part)
+        where = episode_locations(data)
+        missing = [i for i in self.indices if i not in where]
+        if missing:
+            raise DatasetError(f"{data.path}: splits.json lists episodes {missing[:5]} that no shard holds; "
+                               f"run `bila-sim validate {data.path}` and regenerate the missing shards")
+        self._where = [where[i] for i in self.indices]
+        self.transform = transform
+        self._pid: int | None = None
+        self._readers: dict[str, ShardReader] = {}
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> Any:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"item {i} out of range: this dataset has {len(self)} episodes")
+        file, row = self._where[i]
+        item = read_fields(self._reader(file), row, self.fields)
+        return self.transform(item) if self.transform is not None else item
+
+    def _reader(self, file: str) -> ShardReader:
+        pid = os.getpid()
+        if self._pid != pid:  # first read in this process (a fresh object, or a forked copy)
+            if self._readers:
+                _INHERITED.append(self._readers)
+            self._readers, self._pid = {}, pid
+        reader = self._readers.get(file)
+        if reader is None:
+            reader = self._readers[file] = ShardReader(self.root / file)
+        return reader
+
+    def close(self) -> None:
+        """Close the shard files this process opened (they reopen on the next read)."""
+        if self._pid == os.getpid():
+            for reader in self._readers.values():
+                reader.close()
+        self._readers, self._pid = {}, None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_readers"], state["_pid"] = {}, None  # open files never travel to another process
+        return state
+
+    @staticmethod
+    def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:
+        """`collate` as a method, for ``DataLoader(..., collate_fn=dataset.collate)``."""
+        return collate(batch)
+
+    def __repr__(self) -> str:
+        where = "every episode" if self.split is None else f"{self.split}/{self.part}"
+        return f"EpisodeDataset({str(self.root)!r}, {where}: {len(self)} episodes, fields={list(self.fields)})"
+
+
+def read_fields(reader: ShardReader, row: int, fields: Sequence[str]) -> dict[str, Any]:
+    """The named fields of the episode at ``row`` of a shard, decoded like `EpisodeRecord`
+    (only those fields are read: an image not asked for is never decompressed)."""
+    f = reader.file
+    out: dict[str, Any] = {}
+    tables: dict[str, dict[str, list]] = {}
+
+    def table(name: str) -> dict[str, list]:
+        if name not in tables:
+            tables[name] = reader.table(name, row)
+        return tables[name]
+
+    for name in fields:
+        if name in ("depth", "target_depth"):
+            out[name] = depth_from_mm(f[name][row])
+        elif name == "attention":
+            out[name] = f[name][row].astype(np.float32) / 255.0
+        elif name in IMAGE_FIELDS or name in ARRAY_FIELDS:
+            out[name] = f[name][row]
+        elif name in SCALAR_FIELDS:
+            out[name] = f[name][row].item()
+        elif name in STRING_FIELDS:
+            value = f[name][row]
+            out[name] = value.decode() if isinstance(value, bytes) else value
+        elif name == "initial_qpos":
+            out[name] = np.asarray(f["initial_qpos"][row])
+        elif name == "instances":
+            out[name] = reader.instances(row)
+        elif name == "outcomes":
+            out[name] = reader.outcomes(row)
+        elif name == "events":
+            ev = table("events")
+            out[name] = tuple(ContactEvent(int(a), int(b), int(on), int(off), float(force), tuple(map(float, loc)))
+                              for a, b, on, off, force, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
+                                                                   ev["peak_force"], ev["location"], strict=True))
+        elif name == "captions":
+            caps = table("captions")
+            out[name] = tuple(Caption(lang, text, tuple(stated))
+                              for lang, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
+        else:  # captions_en, captions_ja
+            lang = name.rsplit("_", 1)[1]
+            caps = table("captions")
+            out[name] = [text for lg, text in zip(caps["lang"], caps["text"], strict=True) if lg == lang]
+    return out
+
+
+def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:
+    """Batch `EpisodeDataset` items: each variable-length field (`VARIABLE_FIELDS`) becomes a
+    list with one entry per episode; the other fields go through torch's ``default_collate``
+    (tensors, lists of strings) when torch is loaded, as it is in a ``DataLoader`` and its
+    workers, and are stacked as numpy arrays otherwise. This function does not import torch."""
+    if not batch:
+        return {}
+    variable = {name: [item[name] for item in batch] for name in batch[0] if name in VARIABLE_FIELDS}
+    fixed = [{k: v for k, v in item.items() if k not in VARIABLE_FIELDS} for item in batch]
+    torch_data = sys.modules.get("torch.utils.data")
+    if torch_data is not None and fixed[0]:
+        out = dict(torch_data.default_collate(fixed))
+    else:
+        out = {name: (np.stack([item[name] for item in fixed]) if isinstance(fixed[0][name], np.ndarray)
+                      else [item[name] for item in fixed] if isinstance(fixed[0][name], str)
+                      else np.array([item[name] for item in fixed]))
+               for name in fixed[0]}
+    out.update(variable)
+    return {name: out[name] for name in batch[0]}

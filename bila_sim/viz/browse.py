@@ -1,0 +1,824 @@
+"""The static site of ``bila-sim browse``: an index of episodes with filters, a page per episode,
+and a page per model evaluation that ranks the episodes by score, worst first.
+
+This module only writes: it receives the episodes (`EpisodeView`: a stored
+`bila_sim.data.EpisodeRecord` plus what the data layer worked out about it)
+and the model evaluations (`Evaluation`) from `bila_sim.data.browse`, which
+reads the dataset and the run folders. The site needs no server (open
+``index.html``, or serve the folder with any static file server).
+
+Every text that comes from the data (names, captions, predictions, reasons)
+is escaped with `html.escape`; the index's data travels as JSON in a
+``<script type="application/json">`` block with ``<``, ``>`` and ``&`` written
+as ``\\u003c`` and so on, and the scripts only ever set ``textContent``, so a
+caption that reads ``<script>`` shows as text.
+"""
+
+from __future__ import annotations
+
+import html
+import importlib.util
+import json
+import re
+import shutil
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from bila_sim.errors import BilaError
+from bila_sim.viz.colours import colorize_depth, colorize_segmentation, palette
+from bila_sim.viz.sheet import OUTCOME_VERBS
+
+if TYPE_CHECKING:
+    from bila_sim.data import EpisodeRecord
+
+STEP_SECONDS = 0.002
+KIND_CLASSES = ("hit", "lands_on", "knocks", "tips_over", "falls_off", "rolls", "pushed", "safe")
+"""Outcome kinds (and "safe") a highlighted phrase can state; each has its colour in the style sheet."""
+SCORE_ORDER = ("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L", "grounded_object", "grounded_outcome", "grounded_collision")
+"""Per-episode scores in the order the pages show them (others follow, sorted)."""
+RANK_BY = "CIDEr-D"
+"""The score the ranking pages sort by (ascending: worst first), when an evaluation has it."""
+
+
+# ---- what the data layer hands over ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CaptionView:
+    """A sentence and its highlights: ``spans`` are (start, end, class) character ranges, class an outcome
+    kind of `KIND_CLASSES` (the phrase states it) or ``"object"`` (an object's name); ``stated`` indexes the
+    episode's outcomes (a reference's; a prediction has none)."""
+
+    lang: str
+    text: str
+    stated: tuple[int, ...] = ()
+    spans: tuple[tuple[int, int, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class ModelOutput:
+    """One evaluation's outputs for one episode."""
+
+    evaluation: str
+    """`Evaluation.id` of the evaluation these come from."""
+    caption: CaptionView | None
+    p_collision: float | None = None
+    attention: np.ndarray | None = None
+    """The CAM's attention map (any size, values >= 0), drawn over the episode's RGB."""
+    scores: dict[str, float] = field(default_factory=dict)
+    category: str | None = None
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of one captioner run (a ``predictions-NAME.json`` of its folder)."""
+
+    id: str
+    """A slug, unique in the site: the name of its ranking page."""
+    label: str
+    run: str
+    name: str
+    method: str
+    lang: str
+    corpus: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    """What is missing (CAM outputs, error categories), and how to make it."""
+
+
+@dataclass(frozen=True)
+class EpisodeView:
+    """One episode as the site shows it."""
+
+    record: EpisodeRecord
+    splits: tuple[str, ...]
+    """The split parts it belongs to, "caption/test" etc."""
+    names: dict[int, str]
+    """How the facts name every instance (display names)."""
+    captions: tuple[CaptionView, ...]
+    clip: str | None = None
+    """The clip's file name in the site's ``clips/`` folder, or None."""
+    replay_agrees: bool | None = None
+    outputs: tuple[ModelOutput, ...] = ()
+
+
+@dataclass(frozen=True)
+class SiteSummary:
+    """What `SiteWriter.finish` wrote."""
+
+    out: Path
+    episodes: int
+    evaluations: int
+    files: int
+    bytes: int
+
+
+# ---- small helpers ---------------------------------------------------------------------------
+
+
+def esc(value: object) -> str:
+    """Text (or a number) as HTML text or a double-quoted attribute value."""
+    return html.escape(str(value), quote=True)
+
+
+def script_json(value: object) -> str:
+    """``value`` as JSON that can stand inside a ``<script>`` element: no ``<``, ``>`` or ``&`` in it, so
+    neither ``</script>`` nor ``<!--`` in a caption can end or change the element."""
+    text = json.dumps(value, ensure_ascii=False, separators=(",", ":"), allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def slug(text: str) -> str:
+    """A file-name-safe form of ``text``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.") or "run"
+
+
+def highlighted(caption: CaptionView) -> str:
+    """The sentence as HTML, with each highlighted range in a ``<span>`` of its classes."""
+    text = caption.text
+    classes: list[set[str]] = [set() for _ in text]
+    for start, end, cls in caption.spans:
+        for i in range(max(start, 0), min(end, len(text))):
+            classes[i].add("obj" if cls == "object" else f"k-{cls}")
+    out, i = [], 0
+    while i < len(text):
+        j = i
+        while j < len(text) and classes[j] == classes[i]:
+            j += 1
+        piece = esc(text[i:j])
+        names = " ".join(sorted(classes[i]))
+        out.append(f'<span class="{names}">{piece}</span>' if names else piece)
+        i = j
+    return "".join(out)
+
+
+def outcome_label(record: EpisodeRecord, index: int, names: dict[int, str]) -> str:
+    o = record.outcomes[index]
+    subject = names.get(o.subject, str(o.subject))
+    text = f"{subject} {OUTCOME_VERBS.get(o.kind, o.kind)}"
+    return text + (f" {names.get(o.object, str(o.object))}" if o.object >= 0 else "")
+
+
+def heat_overlay(rgb: np.ndarray, attention: np.ndarray) -> np.ndarray:
+    """``attention`` (any size), scaled to its maximum, as a heat map over ``rgb`` (the overlay of
+    ``bila-model caption``)."""
+    h, w = rgb.shape[:2]
+    heat = cv2.resize(np.asarray(attention, np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    heat = (np.clip(heat / max(float(heat.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
+    colour = cv2.applyColorMap(heat, cv2.COLORMAP_JET)[..., ::-1]
+    return (0.55 * rgb + 0.45 * colour).astype(np.uint8)
+
+
+def placement_overlay(record: EpisodeRecord) -> np.ndarray:
+    """The RGB with the planned footprint tinted red and its centre marked."""
+    weight = (record.placement_map.astype(np.float32) / 255.0)[..., None] * 0.55
+    out = (record.rgb * (1 - weight) + np.array([255, 30, 30]) * weight).astype(np.uint8)
+    u, v = (int(round(float(x))) for x in record.placement_pixel)
+    if 0 <= u < out.shape[1] and 0 <= v < out.shape[0]:
+        cv2.drawMarker(out, (u, v), (255, 255, 255), cv2.MARKER_CROSS, 12, 2, cv2.LINE_AA)
+        cv2.drawMarker(out, (u, v), (200, 0, 0), cv2.MARKER_CROSS, 10, 1, cv2.LINE_AA)
+    return out
+
+
+def japanese_font_file() -> Path | None:
+    """IPAexGothic's file inside the japanize-matplotlib package, or None."""
+    spec = importlib.util.find_spec("japanize_matplotlib")
+    if spec is None or spec.origin is None:
+        return None
+    path = Path(spec.origin).parent / "fonts" / "ipaexg.ttf"
+    return path if path.exists() else None
+
+
+def _write_image(path: Path, rgb: np.ndarray) -> None:
+    ext = path.suffix.lower()
+    params = [cv2.IMWRITE_JPEG_QUALITY, 88] if ext == ".jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 6]
+    ok, data = cv2.imencode(ext, np.ascontiguousarray(rgb[..., ::-1]), params)
+    if not ok:
+        raise BilaError(f"cannot encode {path}")
+    path.write_bytes(data.tobytes())
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    return f"{value:.{digits}f}"
+
+
+def score_label(name: str) -> str:
+    """A score's name as a heading shows it ("grounded_object": "grounded object")."""
+    return name.replace("_", " ")
+
+
+def _score_names(names: Iterable[str]) -> list[str]:
+    names = set(names)
+    return [n for n in SCORE_ORDER if n in names] + sorted(names - set(SCORE_ORDER))
+
+
+def _page(title: str, body: str, depth: int, script: bool = True, extra_head: str = "") -> str:
+    up = "../" * depth
+    js = f'<script src="{up}site.js" defer></script>' if script else ""
+    return (f'<!doctype html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f'<title>{esc(title)}</title>\n<link rel="icon" href="data:,">\n'
+            f'<link rel="stylesheet" href="{up}style.css">\n{extra_head}{js}\n</head>\n'
+            f"<body>\n{body}\n</body>\n</html>\n")
+
+
+# ---- the writer ------------------------------------------------------------------------------
+
+
+@dataclass
+class _Card:
+    index: int
+    room: str
+    destination: str
+    target: str
+    collision: bool
+    kinds: list[str]
+    splits: list[str]
+    caption: str
+    search: str
+    categories: dict[str, str]
+    scores: dict[str, dict[str, float]]
+    p_collision: dict[str, float]
+    predictions: dict[str, CaptionView]
+    references: dict[str, str]
+    """The first reference in each language."""
+
+
+class SiteWriter:
+    """Writes the site into ``out``: call `episode` for every episode (in ``order``), then `finish`.
+
+    Layout: ``index.html``, ``episodes/K.html``, ``runs/ID.html`` (one per evaluation),
+    ``img/K/*.jpg|png``, ``clips/K.webm`` (written by the caller), ``style.css``, ``site.js``.
+    """
+
+    def __init__(self, out: str | Path, title: str, order: Sequence[int], evaluations: Sequence[Evaluation] = (),
+                 notes: Sequence[str] = ()) -> None:
+        self.out = Path(out)
+        if not self.out.parent.is_dir():
+            raise BilaError(f"cannot write the site into {self.out}: folder {self.out.parent} does not exist; "
+                            "create it first")
+        if self.out.exists() and not self.out.is_dir():
+            raise BilaError(f"cannot write the site into {self.out}: it is a file; give a folder")
+        for sub in ("episodes", "img", "clips", "runs"):
+            (self.out / sub).mkdir(parents=True, exist_ok=True)
+        self.title = title
+        self.order = list(order)
+        self.position = {k: i for i, k in enumerate(self.order)}
+        self.evaluations = list(evaluations)
+        self.notes = list(notes)
+        ids = [e.id for e in self.evaluations]
+        if len(set(ids)) != len(ids):
+            raise BilaError(f"two evaluations share an id: {ids}")
+        self.cards: list[_Card] = []
+
+    # -- one episode --
+
+    def episode(self, view: EpisodeView) -> None:
+        r = view.record
+        k = int(r.index)
+        folder = self.out / "img" / str(k)
+        folder.mkdir(exist_ok=True)
+        images = [("rgb.jpg", r.rgb, "destination RGB (head camera, before acting)"),
+                  ("depth.jpg", colorize_depth(r.depth), "depth (near is bright)"),
+                  ("segmentation.png", colorize_segmentation(r.segmentation), "instance segmentation"),
+                  ("target.jpg", r.target_rgb, "the target in the hand")]
+        overlays = [("placement.jpg", placement_overlay(r), "planned placement (red, + its centre)"),
+                    ("attention.jpg", heat_overlay(r.rgb, r.attention),
+                     f"policy attention ({r.placement_mode} mode; score {r.placement_score:.2f})")]
+        labels = {e.id: e.label for e in self.evaluations}
+        for out in view.outputs:
+            if out.attention is not None:
+                text = f"CAM attention of {labels.get(out.evaluation, out.evaluation)}"
+                if out.p_collision is not None:
+                    text += f", p(collision) = {out.p_collision:.2f}"
+                overlays.append((f"cam-{slug(out.evaluation)}.jpg", heat_overlay(r.rgb, out.attention), text))
+        for name, image, _ in images + overlays:
+            _write_image(folder / name, image)
+        page = self._episode_page(view, images, overlays)
+        (self.out / "episodes" / f"{k}.html").write_text(page, encoding="utf-8")
+        en = [c.text for c in view.captions if c.lang == "en"]
+        search = " ".join([c.text for c in view.captions] + [o.caption.text for o in view.outputs if o.caption])
+        self.cards.append(_Card(
+            k, r.room, r.destination, r.target, bool(r.collision), sorted({o.kind for o in r.outcomes}),
+            list(view.splits), en[0] if en else (view.captions[0].text if view.captions else ""), search.lower(),
+            {o.evaluation: o.category for o in view.outputs if o.category},
+            {o.evaluation: o.scores for o in view.outputs if o.scores},
+            {o.evaluation: o.p_collision for o in view.outputs if o.p_collision is not None},
+            {o.evaluation: o.caption for o in view.outputs if o.caption},
+            {lang: next(c.text for c in view.captions if c.lang == lang) for lang in {c.lang for c in view.captions}}))
+
+    def _episode_page(self, view: EpisodeView, images, overlays) -> str:
+        r, k = view.record, int(view.record.index)
+        i = self.position.get(k)
+        nav = ['<a href="../index.html">all episodes</a>']
+        if i is not None and i > 0:
+            nav.append(f'<a href="{self.order[i - 1]}.html" rel="prev">&larr; episode {self.order[i - 1]}</a>')
+        if i is not None and i + 1 < len(self.order):
+            nav.append(f'<a href="{self.order[i + 1]}.html" rel="next">episode {self.order[i + 1]} &rarr;</a>')
+        nav += [f'<a href="../runs/{esc(e.id)}.html">ranking: {esc(e.label)}</a>' for e in self.evaluations]
+        verdict = "collision" if r.collision else "safe"
+        chips = "".join(f'<span class="chip">{esc(s)}</span>' for s in view.splits)
+        parts = [f'<nav>{" · ".join(nav)}</nav>',
+                 f'<h1>Episode {k}: {esc(r.target)} onto the {esc(r.destination)} in the {esc(r.room)} '
+                 f'<span class="verdict {verdict}">{verdict}</span></h1>',
+                 f'<p class="meta">{r.n_obstacles} obstacles · {r.steps} steps ({r.steps * STEP_SECONDS:.2f} s) · '
+                 f'released at step {r.release_step} · first hit '
+                 f'{"at step " + str(r.first_hit_step) if r.first_hit_step >= 0 else "none"} · splits: {chips}</p>']
+        parts.append('<section><h2>Before acting</h2><div class="figures">'
+                     + "".join(self._figure(k, n, t) for n, _, t in images) + "</div>"
+                     + self._legend(view) + "</section>")
+        parts.append('<section><h2>Plan and attention</h2><div class="figures">'
+                     + "".join(self._figure(k, n, t) for n, _, t in overlays) + "</div>"
+                     + '<p class="note">Attention maps are scaled to their maximum (red: high).</p></section>')
+        parts.append(self._clip(view))
+        parts.append(self._timeline(view))
+        parts.append(self._facts(view))
+        parts.append(self._captions(view))
+        if view.outputs:
+            parts.append(self._outputs(view))
+        return _page(f"episode {k} · {self.title}", "<main>" + "\n".join(parts) + "</main>", 1)
+
+    @staticmethod
+    def _figure(k: int, name: str, title: str) -> str:
+        return (f'<figure><img src="../img/{k}/{esc(name)}" alt="{esc(title)}" width="224" height="224">'
+                f"<figcaption>{esc(title)}</figcaption></figure>")
+
+    @staticmethod
+    def _legend(view: EpisodeView) -> str:
+        colours = palette(256)
+        items = []
+        for inst in view.record.instances:
+            if inst.pixels <= 0:
+                continue
+            c = colours[inst.id]
+            items.append(f'<li><span class="swatch" style="background:rgb({c[0]},{c[1]},{c[2]})"></span>'
+                         f"{esc(view.names.get(inst.id, inst.name))} <small>({esc(inst.role)})</small></li>")
+        return f'<ul class="legend" aria-label="segmentation colours">{"".join(items)}</ul>'
+
+    @staticmethod
+    def _clip(view: EpisodeView) -> str:
+        if view.clip is None:
+            return ('<section><h2>Clip</h2><p class="note">No clip: the site was written with --no-clips '
+                    "(make one with <code>bila-sim show DIR --episode K --video F.webm</code>).</p></section>")
+        agrees = {True: "the replay reproduces the stored events", False: "the replay DIFFERS from the stored events",
+                  None: ""}[view.replay_agrees]
+        return (f'<section><h2>Clip</h2><video id="clip" src="../clips/{esc(view.clip)}" controls muted loop '
+                f'playsinline preload="auto" width="336"></video>'
+                f'<p class="note">The placement re-simulated from the stored plan, at half speed; {agrees}.</p>'
+                "</section>")
+
+    def _timeline(self, view: EpisodeView) -> str:
+        r = view.record
+        total = max(int(r.steps), 1)
+
+        def pos(step: int) -> float:
+            return 100.0 * min(max(step, 0), total) / total
+
+        release = (f'<span class="release" style="left:{pos(r.release_step):.2f}%" title="grasp released"></span>'
+                   if r.release_step >= 0 else "")
+        rows = []
+        pairs = sorted({(e.a, e.b) for e in r.events})
+        for a, b in pairs:
+            bars = []
+            for e in r.events:
+                if (e.a, e.b) == (a, b):
+                    width = max(pos(e.offset + 1) - pos(e.onset), 0.25)
+                    tip = f"steps {e.onset}-{e.offset}, peak force {e.peak_force:.1f} N"
+                    bars.append(f'<span class="bar" style="left:{pos(e.onset):.2f}%;width:{width:.2f}%" '
+                                f'title="{esc(tip)}"></span>')
+            label = f"{view.names.get(a, str(a))} / {view.names.get(b, str(b))}"
+            rows.append(f'<div class="tl-label">{esc(label)}</div>'
+                        f'<div class="tl-track">{release}{"".join(bars)}</div>')
+        for n, o in enumerate(r.outcomes):
+            x = pos(o.step)
+            side = "left" if x > 65 else "right"
+            cause = f" (after {o.cause + 1})" if o.cause >= 0 else ""
+            anchor = f"right:{100 - x:.2f}%" if side == "left" else f"left:{x:.2f}%"
+            rows.append(f'<div class="tl-label outcome" data-outcome="{n}">{n + 1}. '
+                        f"{esc(outcome_label(r, n, view.names))}{esc(cause)}</div>"
+                        f'<div class="tl-track outcome" data-outcome="{n}">{release}'
+                        f'<span class="mark" style="left:{x:.2f}%"></span><span class="mark-label {side}" '
+                        f'style="{anchor}">step {o.step} ({o.step * STEP_SECONDS:.2f} s)</span></div>')
+        ticks = "".join(f'<span class="tick" style="left:{pos(s):.2f}%">{s * STEP_SECONDS:.1f} s</span>'
+                        for s in range(0, total + 1, max(total // 6 // 50 * 50, 50)))
+        if not rows:
+            rows.append(f'<div class="tl-label">nothing touched</div><div class="tl-track">{release}</div>')
+        return ('<section><h2>Timeline</h2><div class="timeline">' + "".join(rows)
+                + f'<div class="tl-label axis">time after the approach starts</div><div class="tl-track axis">{release}'
+                  f"{ticks}</div></div>"
+                '<p class="note">Bars: contacts between two instances (hover for steps and force); diamonds: '
+                "outcomes, one row each; dashed line: the grasp opens.</p></section>")
+
+    def _facts(self, view: EpisodeView) -> str:
+        r = view.record
+        if not r.outcomes:
+            return '<section><h2>Facts</h2><p>No outcomes: nothing was touched.</p></section>'
+        items = "".join(f'<li data-outcome="{n}"><span class="k-{esc(o.kind)}">{esc(o.kind)}</span> '
+                        f"{esc(outcome_label(r, n, view.names))} <small>step {o.step}</small></li>"
+                        for n, o in enumerate(r.outcomes))
+        return f'<section><h2>Facts</h2><ol class="facts">{items}</ol></section>'
+
+    def _captions(self, view: EpisodeView) -> str:
+        blocks = []
+        for lang, title in (("en", "English"), ("ja", "Japanese")):
+            items = []
+            for c in view.captions:
+                if c.lang != lang:
+                    continue
+                stated = " ".join(str(i) for i in c.stated)
+                facts = ", ".join(f"{i + 1}" for i in c.stated)
+                items.append(f'<li data-stated="{esc(stated)}"><span class="sentence">{highlighted(c)}</span>'
+                             f'<span class="states">states {esc(facts) or "nothing"}</span></li>')
+            blocks.append(f'<h3>{title}</h3><ol class="captions" lang="{lang}">{"".join(items)}</ol>'
+                          if items else f"<h3>{title}</h3><p>none</p>")
+        legend = "".join(f'<span class="k-{k}">{k.replace("_", " ")}</span> ' for k in KIND_CLASSES)
+        return ('<section><h2>Captions</h2>' + "".join(blocks)
+                + f'<p class="note">Highlighted: the phrases that state an outcome ({legend}) and the objects named '
+                '(<span class="obj">bold</span>); "states" lists the facts a reference says (hover a caption to '
+                "mark them in the timeline and the facts).</p></section>")
+
+    def _outputs(self, view: EpisodeView) -> str:
+        labels = {e.id: e for e in self.evaluations}
+        refs = "".join(f"<li>{highlighted(c)}</li>" for c in view.captions
+                       if c.lang == (labels[view.outputs[0].evaluation].lang if view.outputs[0].evaluation in labels
+                                     else "en"))
+        truth = "collision" if view.record.collision else "safe"
+        blocks = []
+        for out in view.outputs:
+            ev = labels.get(out.evaluation)
+            scores = " · ".join(f"{esc(score_label(name))} <b>{_fmt(out.scores[name])}</b>"
+                                for name in _score_names(out.scores))
+            facts = [f"p(collision) <b>{_fmt(out.p_collision, 2)}</b> (the record: {truth})"]
+            if out.category:
+                facts.append(f'error category <span class="category">{esc(out.category)}</span>'
+                             f'{": " + esc(out.reason) if out.reason else ""}')
+            caption = highlighted(out.caption) if out.caption else "<em>no prediction</em>"
+            blocks.append(f'<div class="output"><h3><a href="../runs/{esc(out.evaluation)}.html">'
+                          f'{esc(ev.label if ev else out.evaluation)}</a> <small>{esc(ev.method if ev else "")}'
+                          f'</small></h3><p class="prediction">{caption}</p>'
+                          f'<p class="meta">{" · ".join(facts)}</p>'
+                          f'<p class="meta">{scores or "no per-episode scores"}</p></div>')
+        return ('<section><h2>Models</h2><div class="outputs">' + "".join(blocks)
+                + f'<div class="output refs"><h3>the references</h3><ol>{refs}</ol></div></div>'
+                "<p class=\"note\">Each model's caption is highlighted like the references; its scores are the "
+                "evaluation's per-episode ones (BLEU, METEOR, ROUGE-L in [0, 1], CIDEr-D in [0, 10], grounded "
+                "accuracies 0 or 1).</p></section>")
+
+    # -- the index and the rankings --
+
+    def finish(self) -> SiteSummary:
+        if not self.cards:
+            raise BilaError("no episodes to write: the selection is empty")
+        (self.out / "style.css").write_text(self._fonts() + STYLE, encoding="utf-8")
+        (self.out / "site.js").write_text(SCRIPT, encoding="utf-8")
+        self.cards.sort(key=lambda c: self.position.get(c.index, c.index))
+        (self.out / "index.html").write_text(self._index(), encoding="utf-8")
+        for ev in self.evaluations:
+            (self.out / "runs" / f"{ev.id}.html").write_text(self._ranking(ev), encoding="utf-8")
+        self._remove_stale()
+        files = [p for p in self.out.rglob("*") if p.is_file()]
+        return SiteSummary(self.out, len(self.cards), len(self.evaluations), len(files),
+                           sum(p.stat().st_size for p in files))
+
+    def _remove_stale(self) -> None:
+        """Remove the pages and pictures an earlier browse into this folder wrote for episodes and evaluations
+        that are not in this one (clips stay: they are reused while current)."""
+        keep = {str(c.index) for c in self.cards}
+        for page in (self.out / "episodes").glob("*.html"):
+            if page.stem.isdigit() and page.stem not in keep:
+                page.unlink()
+        for folder in (self.out / "img").iterdir():
+            if folder.is_dir() and folder.name.isdigit() and folder.name not in keep:
+                shutil.rmtree(folder)
+        rankings = {f"{ev.id}.html" for ev in self.evaluations}
+        for page in (self.out / "runs").glob("*.html"):
+            if page.name not in rankings:
+                page.unlink()
+
+    def _fonts(self) -> str:
+        """Copy IPAexGothic (with its licence) into ``fonts/`` when japanize-matplotlib ships it, so that the
+        Japanese captions show on machines without CJK fonts; the style sheet's ``@font-face`` for it."""
+        font = japanese_font_file()
+        if font is None:
+            return ""
+        folder = self.out / "fonts"
+        folder.mkdir(exist_ok=True)
+        for source in (font, *font.parent.glob("IPA_Font_License*.txt")):
+            target = folder / source.name
+            if not target.exists() or target.stat().st_size != source.stat().st_size:
+                shutil.copyfile(source, target)
+        return FONT_FACE.replace("FILE", font.name)
+
+    def _facets(self) -> list[tuple[str, str, list[tuple[str, str]]]]:
+        """(filter key, title, [(value, label)]) of every filter of the index."""
+        def values(get) -> list[tuple[str, str]]:
+            found = sorted({v for c in self.cards for v in get(c)})
+            return [(v, v.replace("_", " ")) for v in found]
+
+        facets = [("split", "split", values(lambda c: c.splits)),
+                  ("outcome", "outcome", values(lambda c: c.kinds or ["none"])),
+                  ("destination", "destination", values(lambda c: [c.destination])),
+                  ("room", "room", values(lambda c: [c.room])),
+                  ("target", "target", values(lambda c: [c.target])),
+                  ("collision", "collision", [("yes", "collision"), ("no", "safe")])]
+        for ev in self.evaluations:
+            cats = sorted({c.categories[ev.id] for c in self.cards if ev.id in c.categories})
+            if cats:
+                facets.append((f"category:{ev.id}", f"error category, {ev.label}", [(v, v) for v in cats]))
+        return facets
+
+    def _index(self) -> str:
+        facets = self._facets()
+        selects = []
+        for key, title, options in facets:
+            opts = "".join(f'<option value="{esc(v)}" data-label="{esc(label)}">{esc(label)}</option>'
+                           for v, label in options)
+            selects.append(f'<label>{esc(title)}<select data-filter="{esc(key)}">'
+                           f'<option value="" data-label="any">any</option>{opts}</select></label>')
+        cards = []
+        for c in self.cards:
+            verdict = "collision" if c.collision else "safe"
+            extra = "".join(
+                f'<span class="chip">{esc(ev.label)}: {esc(c.categories.get(ev.id, ""))}</span>'
+                for ev in self.evaluations if ev.id in c.categories)
+            cards.append(f'<a class="card" href="episodes/{c.index}.html" data-episode="{c.index}">'
+                         f'<img src="img/{c.index}/rgb.jpg" alt="episode {c.index}" loading="lazy" width="224" '
+                         f'height="224"><span class="head">#{c.index} <span class="verdict {verdict}">{verdict}'
+                         f"</span></span><span class=\"what\">{esc(c.target)} → {esc(c.destination)}, "
+                         f'{esc(c.room)}</span><span class="text">{esc(c.caption)}</span>{extra}</a>')
+        data = {"episodes": [{"index": c.index, "text": c.search, "facets": {
+            "split": c.splits, "outcome": c.kinds or ["none"], "destination": c.destination, "room": c.room,
+            "target": c.target, "collision": "yes" if c.collision else "no",
+            **{f"category:{k}": v for k, v in c.categories.items()}}} for c in self.cards]}
+        runs = ""
+        if self.evaluations:
+            rows = []
+            for ev in self.evaluations:
+                corpus = ", ".join(f"{name} {_fmt(ev.corpus[name], 1)}" for name in _score_names(ev.corpus)
+                                   if name in SCORE_ORDER)
+                notes = "".join(f"<br><small>{esc(n)}</small>" for n in ev.notes)
+                rows.append(f'<li><a href="runs/{esc(ev.id)}.html">{esc(ev.label)}</a>: {esc(ev.method)}, '
+                            f"{esc(ev.lang)}; {esc(corpus)}{notes}</li>")
+            runs = f'<section><h2>Models</h2><ul class="runs">{"".join(rows)}</ul></section>'
+        notes = "".join(f'<p class="note">{esc(n)}</p>' for n in self.notes)
+        body = (f"<header><h1>{esc(self.title)}</h1>{notes}</header><main>{runs}"
+                f'<form class="filters" role="search" onsubmit="return false">{"".join(selects)}'
+                '<label>search the captions<input id="search" type="search" placeholder="words, e.g. tips over">'
+                '</label><button type="reset" id="reset">clear</button></form>'
+                f'<p id="count" aria-live="polite">{len(self.cards)} of {len(self.cards)} episodes</p>'
+                f'<div class="grid" id="grid">{"".join(cards)}</div></main>'
+                f'<script type="application/json" id="site-data">{script_json(data)}</script>')
+        return _page(self.title, body, 0)
+
+    def _ranking(self, ev: Evaluation) -> str:
+        rows = [c for c in self.cards if ev.id in c.predictions or ev.id in c.scores]
+        names = _score_names({n for c in rows for n in c.scores.get(ev.id, {})})
+        key = RANK_BY if RANK_BY in names else (names[0] if names else None)
+
+        def order(c: _Card) -> tuple:
+            value = c.scores.get(ev.id, {}).get(key, np.inf) if key else np.inf
+            return (value if np.isfinite(value) else np.inf, c.index)
+
+        rows.sort(key=order)
+        head = "".join(f'<th data-sort="num">{esc(score_label(n))}</th>' for n in names)
+        body = []
+        for rank, c in enumerate(rows, 1):
+            scores = c.scores.get(ev.id, {})
+            cells = "".join(f'<td class="num" data-value="{_fmt(scores.get(n), 6)}">{_fmt(scores.get(n))}</td>'
+                            for n in names)
+            prediction = c.predictions.get(ev.id)
+            p = c.p_collision.get(ev.id)
+            category = c.categories.get(ev.id, "")
+            body.append(f'<tr><td class="num" data-value="{rank}">{rank}</td><td class="num" data-value="{c.index}">'
+                        f'<a href="../episodes/{c.index}.html">#{c.index}</a></td>'
+                        f'<td><a href="../episodes/{c.index}.html"><img src="../img/{c.index}/rgb.jpg" '
+                        f'alt="episode {c.index}" width="80" height="80" loading="lazy"></a></td>{cells}'
+                        f'<td class="num" data-value="{_fmt(p, 6)}">{_fmt(p, 2)}</td>'
+                        f'<td>{"yes" if c.collision else "no"}</td><td>{esc(category)}</td>'
+                        f'<td class="text">{highlighted(prediction) if prediction else ""}</td>'
+                        f'<td class="text">{esc(c.references.get(ev.lang, ""))}</td></tr>')
+        counts = Counter(c.categories[ev.id] for c in rows if ev.id in c.categories)
+        summary = ", ".join(f"{esc(k)}: {v}" for k, v in counts.most_common())
+        notes = "".join(f'<p class="note">{esc(n)}</p>' for n in ev.notes)
+        table = ('<table class="ranking sortable"><thead><tr><th data-sort="num">rank</th>'
+                 f'<th data-sort="num">episode</th><th></th>{head}<th data-sort="num">p(collision)</th>'
+                 "<th>collision</th><th>error category</th><th>prediction</th><th>first reference</th></tr></thead>"
+                 f'<tbody>{"".join(body)}</tbody></table>')
+        table = f'<div class="scroll">{table}</div>'
+        text = (f'<nav><a href="../index.html">all episodes</a></nav><main class="wide"><h1>{esc(ev.label)}: '
+                f'episodes by {esc(key or "episode")}, worst first</h1><p class="meta">run {esc(ev.run)} · evaluation '
+                f"{esc(ev.name)} · {esc(ev.method)} · {esc(ev.lang)} · {len(rows)} episodes"
+                f'{" · " + summary if summary else ""}</p>{notes}'
+                '<p class="note">Click a column heading to sort by it.</p>' + table + "</main>")
+        return _page(f"{ev.label} · {self.title}", text, 1)
+
+
+FONT_FACE = """\
+@font-face { font-family: "IPAexGothic"; src: url("fonts/FILE") format("truetype"); font-display: swap;
+  unicode-range: U+3000-30FF, U+3400-4DBF, U+4E00-9FFF, U+F900-FAFF, U+FF00-FFEF; }
+"""
+
+STYLE = """\
+:root { --ink: #1d232a; --muted: #5b6570; --line: #d9dee3; --bg: #f6f7f9; --hit: #ffd6a5; --lands_on: #fdffb6;
+  --knocks: #ffc6ff; --tips_over: #ffadad; --falls_off: #bdb2ff; --rolls: #a0c4ff; --pushed: #caffbf;
+  --safe: #d0f4de; }
+* { box-sizing: border-box; }
+body { margin: 0; font: 15px/1.45 system-ui, -apple-system, "Segoe UI", "Noto Sans", "Noto Sans CJK JP",
+  "IPAexGothic", sans-serif; color: var(--ink); background: var(--bg); }
+header, main, nav { max-width: 1280px; margin: 0 auto; padding: 0 16px; }
+nav { padding-top: 12px; display: flex; flex-wrap: wrap; gap: 4px 14px; }
+h1 { font-size: 1.4em; margin: 14px 0 6px; }
+h2 { font-size: 1.1em; margin: 22px 0 8px; border-bottom: 1px solid var(--line); padding-bottom: 4px; }
+h3 { font-size: 1em; margin: 10px 0 4px; }
+a { color: #0b5cad; }
+.note, .meta { color: var(--muted); font-size: 0.9em; }
+.chip { display: inline-block; border: 1px solid var(--line); border-radius: 10px; padding: 0 7px; margin: 1px 2px;
+  font-size: 0.82em; background: #fff; overflow-wrap: anywhere; }
+.verdict { font-size: 0.75em; padding: 1px 7px; border-radius: 9px; vertical-align: middle; }
+.verdict.collision { background: #ffd9d9; color: #8a1010; }
+.verdict.safe { background: #d9f5df; color: #116329; }
+.filters { display: flex; flex-wrap: wrap; gap: 8px 14px; align-items: end; background: #fff; padding: 10px;
+  border: 1px solid var(--line); border-radius: 8px; }
+.filters label { display: flex; flex-direction: column; font-size: 0.8em; color: var(--muted); max-width: 20em; }
+.filters select, .filters input { font: inherit; font-size: 1.15em; color: var(--ink); max-width: 100%; }
+#count { font-weight: 600; }
+.grid { display: grid; grid-template-columns: repeat(auto-fill, minmax(170px, 1fr)); gap: 12px; }
+.card { display: flex; flex-direction: column; background: #fff; border: 1px solid var(--line); border-radius: 8px;
+  overflow: hidden; color: inherit; text-decoration: none; }
+.card[hidden] { display: none; }
+.card:hover { border-color: #0b5cad; }
+.card img { width: 100%; height: auto; display: block; }
+.card .head { font-weight: 600; padding: 6px 8px 0; }
+.card .what { padding: 0 8px; font-size: 0.85em; color: var(--muted); overflow-wrap: anywhere; }
+.card .text { margin: 2px 8px 8px; font-size: 0.85em; display: -webkit-box; -webkit-line-clamp: 4;
+  -webkit-box-orient: vertical; overflow: hidden; overflow-wrap: anywhere; }
+.card .chip { margin: 0 8px 6px; align-self: flex-start; }
+.figures { display: flex; flex-wrap: wrap; gap: 12px; }
+figure { margin: 0; width: 224px; }
+figure img { display: block; width: 224px; height: 224px; image-rendering: auto; border-radius: 4px; }
+figcaption { font-size: 0.82em; color: var(--muted); overflow-wrap: anywhere; }
+.legend { list-style: none; padding: 0; display: flex; flex-wrap: wrap; gap: 2px 14px; font-size: 0.85em; }
+.swatch { display: inline-block; width: 0.9em; height: 0.9em; border-radius: 2px; margin-right: 4px;
+  vertical-align: -1px; }
+video { max-width: 100%; background: #000; border-radius: 4px; }
+.timeline { position: relative; display: grid; grid-template-columns: minmax(8em, max-content) minmax(300px, 1fr);
+  column-gap: 12px; row-gap: 3px; background: #fff; border: 1px solid var(--line); border-radius: 8px;
+  padding: 8px 10px; }
+.tl-label { font-size: 0.85em; max-width: 24em; overflow-wrap: anywhere; align-self: center; }
+.tl-label.outcome { color: #9b1c1c; }
+.tl-track { position: relative; min-height: 1.3em; border-left: 1px solid var(--line); }
+.tl-track.outcome { background: linear-gradient(#f3d5d5, #f3d5d5) 0 50% / 100% 1px no-repeat; }
+.tl-label.axis { color: var(--muted); font-size: 0.8em; }
+.tl-track.axis { border-top: 1px solid var(--muted); min-height: 1.5em; }
+.bar { position: absolute; top: 20%; height: 60%; background: #2f6fb3; border-radius: 2px; min-width: 2px; }
+.mark { position: absolute; top: 50%; width: 10px; height: 10px; margin: -5px 0 0 -5px; background: #c62828;
+  transform: rotate(45deg); }
+.mark-label { position: absolute; top: 0; font-size: 0.75em; color: var(--muted); white-space: nowrap;
+  padding: 0 9px; }
+.tick { position: absolute; top: 2px; font-size: 0.75em; color: var(--muted); transform: translateX(-50%);
+  white-space: nowrap; }
+.tick:first-child { transform: none; }
+.release { position: absolute; top: -2px; bottom: -2px; border-left: 1px dashed #000; }
+.lit { outline: 2px solid #f0a500; background: #fff6dc; }
+.facts li, .captions li { margin: 3px 0; }
+.captions .states { display: block; font-size: 0.8em; color: var(--muted); }
+.captions li:hover { background: #fff6dc; }
+.obj { font-weight: 700; text-decoration: underline; text-decoration-thickness: 1px; }
+.k-hit { background: var(--hit); } .k-lands_on { background: var(--lands_on); } .k-knocks { background: var(--knocks); }
+.k-tips_over { background: var(--tips_over); } .k-falls_off { background: var(--falls_off); }
+.k-rolls { background: var(--rolls); } .k-pushed { background: var(--pushed); } .k-safe { background: var(--safe); }
+table { border-collapse: collapse; background: #fff; width: 100%; }
+th, td { border: 1px solid var(--line); padding: 4px 6px; vertical-align: top; text-align: left; font-size: 0.9em; }
+td.num { white-space: nowrap; text-align: right; }
+td.text { min-width: 14em; overflow-wrap: anywhere; }
+.scroll { overflow-x: auto; }
+main.wide { max-width: 1600px; }
+th[data-sort] { cursor: pointer; user-select: none; }
+th.sorted-asc::after { content: " \\25B2"; } th.sorted-desc::after { content: " \\25BC"; }
+.outputs { display: grid; grid-template-columns: repeat(auto-fit, minmax(340px, 1fr)); gap: 12px; }
+.output { background: #fff; border: 1px solid var(--line); border-radius: 8px; padding: 4px 12px; }
+.output .prediction { overflow-wrap: anywhere; }
+.output.refs ol { padding-left: 1.4em; }
+.category { font-weight: 600; }
+.runs li { margin: 4px 0; }
+"""
+
+SCRIPT = r"""// bila-sim browse: filters and counts of the index, highlights of an episode page, sortable tables.
+// Text from the data is only ever set with textContent.
+(function () {
+  "use strict";
+
+  function indexPage() {
+    const blob = document.getElementById("site-data");
+    if (!blob) return;
+    const episodes = JSON.parse(blob.textContent).episodes;
+    const cards = new Map();
+    document.querySelectorAll(".card[data-episode]").forEach(function (c) { cards.set(c.dataset.episode, c); });
+    const selects = Array.from(document.querySelectorAll("select[data-filter]"));
+    const search = document.getElementById("search");
+    const count = document.getElementById("count");
+    function has(e, key, value) {
+      const v = e.facets[key];
+      if (!value) return true;
+      return Array.isArray(v) ? v.indexOf(value) >= 0 : v === value;
+    }
+    function words() { return search.value.toLowerCase().split(/\s+/).filter(Boolean); }
+    function textOk(e, ws) { return ws.every(function (w) { return e.text.indexOf(w) >= 0; }); }
+    function apply() {
+      const ws = words();
+      const active = selects.map(function (s) { return [s.dataset.filter, s.value]; });
+      let shown = 0;
+      episodes.forEach(function (e) {
+        const ok = textOk(e, ws) && active.every(function (a) { return has(e, a[0], a[1]); });
+        const card = cards.get(String(e.index));
+        if (card) card.hidden = !ok;
+        if (ok) shown += 1;
+      });
+      count.textContent = shown + " of " + episodes.length + " episodes";
+      selects.forEach(function (s) {
+        const others = active.filter(function (a) { return a[0] !== s.dataset.filter; });
+        const base = episodes.filter(function (e) {
+          return textOk(e, ws) && others.every(function (a) { return has(e, a[0], a[1]); });
+        });
+        Array.from(s.options).forEach(function (o) {
+          const n = base.filter(function (e) { return has(e, s.dataset.filter, o.value); }).length;
+          o.textContent = o.dataset.label + " (" + n + ")";
+        });
+      });
+      const state = new URLSearchParams();
+      active.forEach(function (a) { if (a[1]) state.set(a[0], a[1]); });
+      if (search.value) state.set("q", search.value);
+      const hash = state.toString();
+      if (("#" + hash) !== location.hash && !(hash === "" && location.hash === "")) {
+        history.replaceState(null, "", hash ? "#" + hash : location.pathname + location.search);
+      }
+    }
+    const initial = new URLSearchParams(location.hash.slice(1));
+    selects.forEach(function (s) {
+      const v = initial.get(s.dataset.filter);
+      if (v && Array.from(s.options).some(function (o) { return o.value === v; })) s.value = v;
+      s.addEventListener("change", apply);
+    });
+    if (initial.get("q")) search.value = initial.get("q");
+    search.addEventListener("input", apply);
+    document.getElementById("reset").addEventListener("click", function () { setTimeout(apply, 0); });
+    apply();
+  }
+
+  function episodePage() {
+    document.querySelectorAll("[data-stated]").forEach(function (li) {
+      const stated = li.dataset.stated.split(" ").filter(Boolean);
+      function mark(on) {
+        stated.forEach(function (i) {
+          document.querySelectorAll('[data-outcome="' + i + '"]').forEach(function (el) {
+            el.classList.toggle("lit", on);
+          });
+        });
+      }
+      li.addEventListener("mouseenter", function () { mark(true); });
+      li.addEventListener("mouseleave", function () { mark(false); });
+    });
+  }
+
+  function sortableTables() {
+    document.querySelectorAll("table.sortable").forEach(function (table) {
+      const heads = Array.from(table.querySelectorAll("th"));
+      heads.forEach(function (th, col) {
+        if (!th.dataset.sort && !th.textContent) return;
+        th.addEventListener("click", function () {
+          const asc = !th.classList.contains("sorted-asc");
+          heads.forEach(function (h) { h.classList.remove("sorted-asc", "sorted-desc"); });
+          th.classList.add(asc ? "sorted-asc" : "sorted-desc");
+          const body = table.tBodies[0];
+          const rows = Array.from(body.rows);
+          function key(row) {
+            const cell = row.cells[col];
+            if (th.dataset.sort === "num") {
+              const v = parseFloat(cell.dataset.value);
+              return isNaN(v) ? Infinity : v;
+            }
+            return cell.textContent.toLowerCase();
+          }
+          rows.sort(function (a, b) {
+            const x = key(a), y = key(b);
+            return (x < y ? -1 : x > y ? 1 : 0) * (asc ? 1 : -1);
+          });
+          rows.forEach(function (r) { body.appendChild(r); });
+        });
+      });
+    });
+  }
+
+  indexPage();
+  episodePage();
+  sortableTables();
+})();
+"""
