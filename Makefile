@@ -30,7 +30,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,ja,model,faiss,ray]'
+	$(BIN)/pip install --quiet -e '.[dev,ja,model,faiss,ray,hf]'
 	touch $(STAMP)
 
 setup: $(STAMP)
