@@ -30,7 +30,6 @@ import json
 import os
 import platform
 import signal
-import socket
 import subprocess
 import threading
 from collections.abc import Iterator
@@ -50,6 +49,7 @@ from bila_model.models.decode import DecodeOptions
 from bila_model.runs import finished_run, load_captioner
 from bila_model.train import TrainOptions, train_captioner
 from bila_sim import ConfigError, MissingDependencyError
+from bila_sim.data import check_ray_address
 
 LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-cam": "NNFCM w/o CAM",
           "rfcm": "RFCM", "sat": "SAT"}
@@ -194,18 +194,6 @@ class _RayJobs:
             self.ray.cancel(ref, force=True)
 
 
-def _check_reachable(address: str) -> None:
-    """Refuse a ``host:port`` (or ``ray://host:port``) nobody listens on at once (Ray would wait minutes).
-    The same check as bila_sim's generation on Ray, which keeps it out of its public API."""
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if host and port.isdigit():
-        try:
-            socket.create_connection((host, int(port)), timeout=10).close()
-        except OSError as error:
-            raise ConfigError(f"--ray {address}: no Ray cluster answers there ({error}); start one with "
-                              "`ray start --head`, or give --ray no address for a local instance") from None
-
-
 @contextmanager
 def _ray_pool(spec: TableSpec) -> Iterator[_RayJobs]:
     """`_RayJobs` on the Ray this process is connected to, else on ``spec.ray`` (a new local instance
@@ -218,7 +206,7 @@ def _ray_pool(spec: TableSpec) -> Iterator[_RayJobs]:
     if started:
         local = spec.ray in ("", "local")
         if not local:
-            _check_reachable(spec.ray)
+            check_ray_address(spec.ray)
         try:
             ray.init(address="local" if local else spec.ray, logging_level="WARNING",
                      **({"num_cpus": spec.jobs, "include_dashboard": False} if local else {}))

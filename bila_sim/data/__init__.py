@@ -4,6 +4,7 @@ from bila_sim.data.card import write_card
 from bila_sim.data.export import ExportReport, export
 from bila_sim.data.generate import encode_episode, episode_rng, generate
 from bila_sim.data.loader import FIELDS, VARIABLE_FIELDS, EpisodeDataset, collate
+from bila_sim.data.ray_backend import check_ray_address
 from bila_sim.data.replay import ReplayReport, replay, replay_frames
 from bila_sim.data.schema import DEPTH_SCALE, MANIFEST, SCHEMA_VERSION, SPLITS, depth_from_mm, depth_to_mm
 from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, InstanceRecord, ShardReader
@@ -16,4 +17,5 @@ __all__ = [
     "episode_rng", "generate", "replay", "replay_frames", "validate", "write_card",
     # loading with other tools (bila_sim/data/loader.py, docs/loading.md)
     "FIELDS", "VARIABLE_FIELDS", "EpisodeDataset", "ExportReport", "collate", "export",
+    "check_ray_address",
 ]

@@ -243,7 +243,7 @@ class PoolReport:
                 + f"; {self.restarts} worker restart(s), {self.requeued} job(s) moved to another actor")
 
 
-def _check_reachable(address: str) -> None:
+def check_ray_address(address: str) -> None:
     """Refuse a ``host:port`` (or ``ray://host:port``) nobody listens on at once: Ray itself would wait for
     minutes before it gives up."""
     host, _, port = address.removeprefix("ray://").rpartition(":")
@@ -268,7 +268,7 @@ def connect(address: str | None, num_cpus: int | None) -> Iterator[object]:
     local = address in (None, "", "local")
     kwargs = {"num_cpus": num_cpus} if local else {}
     if not local:
-        _check_reachable(address)
+        check_ray_address(address)
     try:
         ray.init(address="local" if local else address, include_dashboard=False if local else None,
                  logging_level="WARNING", log_to_driver=True, **kwargs)
