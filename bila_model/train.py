@@ -306,8 +306,20 @@ def write_log(run: Path, history: History) -> None:
     fig.savefig(run / "curves.png")
 
 
-def _paused(history: History) -> dict:
-    return {"paused_after_epoch": len(history.epochs)}
+def _fit_to_best(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int, make_batch, loss_of,
+                 validate, progress: bool, context, stop_after: int | None) -> dict | None:
+    """`fit`, then the best epoch loaded into ``model`` (eval mode) on the main rank. Returns what
+    the caller returns instead of going on, or None to go on: the summary of a run paused by
+    ``stop_after``, or ``{}`` on the other ranks (rank 0 alone finishes a run)."""
+    history = fit(model, run, options, n_train, make_batch, loss_of, validate, progress,
+                  context=context, stop_after=stop_after)
+    if not history.stopped:
+        return {"paused_after_epoch": len(history.epochs)}
+    if not context.is_main:
+        return {}
+    load_best(model, run)
+    model.eval()
+    return None
 
 
 # ---- CAM ---------------------------------------------------------------------------------
@@ -347,14 +359,10 @@ def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limi
         def validate() -> dict:
             return cam_metrics(model, arrays, rows["val"], options.batch_size, context)
 
-        history = fit(model, run, options, len(rows["train"]), make_batch, loss_of, validate, progress,
-                      context=context, stop_after=stop_after)
-        if not history.stopped:
-            return _paused(history)
-        if not context.is_main:
-            return {}
-        load_best(model, run)
-        model.eval()
+        early = _fit_to_best(model, run, options, len(rows["train"]), make_batch, loss_of, validate, progress,
+                             context, stop_after)
+        if early is not None:
+            return early
         with torch.no_grad():
             metrics = cam_metrics(model, arrays, rows["test"], options.batch_size)
         (run / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
@@ -423,14 +431,10 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
                     total[key] = total.get(key, 0.0) + value
             return {k: v / len(data["val"].index) for k, v in total.items()}
 
-        history = fit(model, run, options, len(data["train"].index), make_batch, model, validate, progress,
-                      context=context, stop_after=stop_after)
-        if not history.stopped:
-            return _paused(history)
-        if not context.is_main:
-            return {}
-        load_best(model, run)
-        model.eval()
+        early = _fit_to_best(model, run, options, len(data["train"].index), make_batch, model, validate, progress,
+                             context, stop_after)
+        if early is not None:
+            return early
         if method in KNN_METHODS:
             build_datastore(model, data["train"]).save(run / "datastore.pt")
         return finished_run(run, method)

@@ -27,12 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from bila_sim.data.schema import FIXED, IMAGES, SCALARS, depth_from_mm
+from bila_sim.data.schema import FIXED, IMAGES, SCALARS
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.data.splits import PARTS
 from bila_sim.errors import ConfigError
-from bila_sim.facts import ContactEvent
-from bila_sim.language import Caption
 
 IMAGE_FIELDS = tuple(IMAGES)
 """rgb, depth (m, float32, inf: nothing hit), segmentation, target_rgb, target_depth (m),
@@ -170,48 +168,14 @@ class EpisodeDataset:
 
 def read_fields(reader: ShardReader, row: int, fields: Sequence[str]) -> dict[str, Any]:
     """The named fields of the episode at ``row`` of a shard, decoded like `EpisodeRecord`
-    (only those fields are read: an image not asked for is never decompressed)."""
-    f = reader.file
-    out: dict[str, Any] = {}
-    tables: dict[str, dict[str, list]] = {}
-
-    def table(name: str) -> dict[str, list]:
-        if name not in tables:
-            tables[name] = reader.table(name, row)
-        return tables[name]
-
-    for name in fields:
-        if name in ("depth", "target_depth"):
-            out[name] = depth_from_mm(f[name][row])
-        elif name == "attention":
-            out[name] = f[name][row].astype(np.float32) / 255.0
-        elif name in IMAGE_FIELDS or name in ARRAY_FIELDS:
-            out[name] = f[name][row]
-        elif name in SCALAR_FIELDS:
-            out[name] = f[name][row].item()
-        elif name in STRING_FIELDS:
-            value = f[name][row]
-            out[name] = value.decode() if isinstance(value, bytes) else value
-        elif name == "initial_qpos":
-            out[name] = np.asarray(f["initial_qpos"][row])
-        elif name == "instances":
-            out[name] = reader.instances(row)
-        elif name == "outcomes":
-            out[name] = reader.outcomes(row)
-        elif name == "events":
-            ev = table("events")
-            out[name] = tuple(ContactEvent(int(a), int(b), int(on), int(off), float(force), tuple(map(float, loc)))
-                              for a, b, on, off, force, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
-                                                                   ev["peak_force"], ev["location"], strict=True))
-        elif name == "captions":
-            caps = table("captions")
-            out[name] = tuple(Caption(lang, text, tuple(stated))
-                              for lang, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
-        else:  # captions_en, captions_ja
-            lang = name.rsplit("_", 1)[1]
-            caps = table("captions")
-            out[name] = [text for lg, text in zip(caps["lang"], caps["text"], strict=True) if lg == lang]
-    return out
+    (`ShardReader.read`: only those fields are read), plus ``captions_en`` / ``captions_ja``."""
+    by_lang = [name for name in fields if name in ("captions_en", "captions_ja")]
+    stored = [name for name in fields if name not in by_lang]
+    decoded = reader.read(row, stored + (["captions"] if by_lang and "captions" not in stored else []))
+    for name in by_lang:
+        lang = name.rsplit("_", 1)[1]
+        decoded[name] = [c.text for c in decoded["captions"] if c.lang == lang]
+    return {name: decoded[name] for name in fields}
 
 
 def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:

@@ -10,11 +10,14 @@ every reader uses.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -232,27 +235,20 @@ def _outcomes(oc: dict[str, list]) -> tuple[Outcome, ...]:
                                            strict=True))
 
 
-def _record(e: dict) -> EpisodeRecord:
-    ev, caps = e["events"], e["captions"]
-    instances = _instances(e["instances"])
-    events = tuple(ContactEvent(int(a), int(b), int(on), int(off), float(f), tuple(float(x) for x in loc))
-                   for a, b, on, off, f, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
-                                                    ev["peak_force"], ev["location"], strict=True))
-    outcomes = _outcomes(e["outcomes"])
-    captions = tuple(Caption(lg, text, tuple(stated))
-                     for lg, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
-    return EpisodeRecord(
-        index=e["index"], room=e["room"], destination=e["destination"], target=e["target"],
-        collision=bool(e["collision"]), rgb=e["rgb"], depth=depth_from_mm(e["depth"]),
-        segmentation=e["segmentation"], target_rgb=e["target_rgb"], target_depth=depth_from_mm(e["target_depth"]),
-        placement_map=e["placement_map"], attention=e["attention"].astype(np.float32) / 255.0,
-        placement=e["placement"], placement_pixel=e["placement_pixel"], placement_score=e["placement_score"],
-        placement_surface=e["placement_surface"], placement_mode=e["placement_mode"],
-        head_intrinsics=e["head_intrinsics"], head_extrinsics=e["head_extrinsics"],
-        target_intrinsics=e["target_intrinsics"], target_extrinsics=e["target_extrinsics"],
-        n_obstacles=e["n_obstacles"], steps=e["steps"], release_step=e["release_step"],
-        first_hit_step=e["first_hit_step"], instances=instances, events=events, outcomes=outcomes,
-        captions=captions, model_xml=e["model_xml"], initial_qpos=e["initial_qpos"])
+def _events(ev: dict[str, list]) -> tuple[ContactEvent, ...]:
+    return tuple(ContactEvent(int(a), int(b), int(on), int(off), float(f), tuple(float(x) for x in loc))
+                 for a, b, on, off, f, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
+                                                  ev["peak_force"], ev["location"], strict=True))
+
+
+def _captions(caps: dict[str, list]) -> tuple[Caption, ...]:
+    return tuple(Caption(lg, text, tuple(stated))
+                 for lg, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
+
+
+RECORD_FIELDS = tuple(f.name for f in dataclasses.fields(EpisodeRecord))
+"""The fields of an `EpisodeRecord`, each readable alone with `ShardReader.read`."""
+_TABLE_DECODERS = {"instances": _instances, "outcomes": _outcomes, "events": _events, "captions": _captions}
 
 
 class ShardReader:
@@ -318,15 +314,41 @@ class ShardReader:
 
     def record(self, row: int) -> EpisodeRecord:
         """The episode at ``row``, decoded (see `EpisodeRecord`)."""
-        return _record(self._fields(row))
+        return EpisodeRecord(**self.read(row, RECORD_FIELDS))
+
+    def read(self, row: int, names: Iterable[str]) -> dict[str, Any]:
+        """The named `RECORD_FIELDS` of the episode at ``row``, decoded as in `EpisodeRecord`; only
+        those are read (an image not asked for is never decompressed)."""
+        if not 0 <= row < len(self):
+            raise DatasetError(f"{self.path.name}: no episode row {row} (it has {len(self)})")
+        f, out = self.file, {}
+        for name in names:
+            if name in _TABLE_DECODERS:
+                out[name] = _TABLE_DECODERS[name](self.table(name, row))
+            elif name in ("depth", "target_depth"):
+                out[name] = depth_from_mm(f[name][row])
+            elif name == "attention":
+                out[name] = f[name][row].astype(np.float32) / 255.0
+            elif name in SCALARS:
+                out[name] = f[name][row].item()
+            elif name in STRINGS:
+                value = f[name][row]
+                out[name] = value.decode() if isinstance(value, bytes) else value
+            elif name == "initial_qpos":
+                out[name] = np.asarray(f[name][row])
+            elif name in IMAGES or name in FIXED:
+                out[name] = f[name][row]
+            else:
+                raise DatasetError(f"{name!r} is not a stored episode field; fields are: {', '.join(RECORD_FIELDS)}")
+        return out
 
     def outcomes(self, row: int) -> tuple[Outcome, ...]:
         """The outcomes of the episode at ``row`` alone (no images read: fast over a whole split)."""
-        return _outcomes(self.table("outcomes", row))
+        return self.read(row, ["outcomes"])["outcomes"]
 
     def instances(self, row: int) -> tuple[InstanceRecord, ...]:
         """The instances of the episode at ``row`` alone (no images read)."""
-        return _instances(self.table("instances", row))
+        return self.read(row, ["instances"])["instances"]
 
     def _fields(self, row: int) -> dict:
         """Every field of the episode at ``row`` as stored (images as arrays, tables as column lists)."""
