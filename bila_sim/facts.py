@@ -43,18 +43,53 @@ class ContactEvent:
     offset: int
     peak_force: float
     location: tuple[float, float, float]
+    impulse: float
+    """Normal force summed over the event's steps times the timestep (N s): how hard the
+    contact was, the evidence a causal word ("so", ので) stands on."""
 
 
 @dataclass(frozen=True)
 class Outcome:
     """One thing that happened. ``object`` is -1 for changes of state; ``cause`` is the
-    index (in the episode's outcome list) of the interaction that led to it, or -1."""
+    index (in the episode's outcome list) of the interaction that led to it, or -1.
+
+    ``evidence`` is the index (in the episode's contact events) of the contact that
+    shows the cause: it begins no later than ``step`` and involves ``subject``; its
+    impulse is copied to ``impulse``. -1 and 0.0 when no contact shows it: then the
+    captions join the two with a neutral word, never a causal one."""
 
     kind: str
     subject: int
     object: int
     step: int
     cause: int
+    evidence: int = -1
+    impulse: float = 0.0
+
+    @property
+    def evidenced(self) -> bool:
+        """Whether its cause is recorded with a contact that shows it (see the class)."""
+        return self.cause >= 0 and self.evidence >= 0 and self.impulse > 0.0
+
+
+@dataclass(frozen=True)
+class Thing:
+    """What the head camera shows of one object before the robot acts: the geometry that
+    spatial words ("left of", "behind", "at the edge") are computed from.
+
+    ``position`` is the centre of the object's bounding box in the head camera's frame
+    (x right, y down, z forward along the optical axis; metres). ``board`` is the
+    destination board it stands on (0 the lowest; -1 for the target, in the hand);
+    ``edge_distance`` the distance from its footprint to the board's front or side edge
+    (metres; inf for the target); ``pixels`` how many pixels of it the head camera sees.
+    """
+
+    id: int
+    name: str
+    position: tuple[float, float, float]
+    board: int
+    edge_distance: float
+    pixels: int
 
 
 def is_collision(outcomes: Sequence[Outcome]) -> bool:

@@ -1,26 +1,63 @@
-"""From per-step contacts to events, and from events and poses to outcomes.
+"""From per-step contacts to events, and from events and trajectories to outcomes.
 
 An episode's physics is summarised in two layers:
 
 * `ContactEvent`: one per body pair and contact episode, merged from the
-  per-step contacts (onset and offset step, peak normal force, where it peaked);
+  per-step contacts (onset and offset step, peak normal force, where it peaked,
+  and the impulse: the pair's normal force summed over the event's steps times
+  the timestep);
 * `Outcome`: what a person would say happened: the target hits an obstacle,
   lands on top of it, an obstacle knocks another, something tips over, falls
   off the destination, rolls, or is pushed. Each outcome names its ``cause``
   (the outcome that led to it), so chains (the target pushes A, A knocks over
   B) are explicit.
 
-Thresholds (documented, tested): tipping is a tilt of more than `TIP_DEGREES`
-from the pose the object had settled in (not from world up); falling off is
-ending more than `FALL_DROP` below the surface it stood on; rolling is a round
-object moved more than `ROLL_DISTANCE`; pushed is anything else moved more than
-`PUSH_DISTANCE`. Resting contact with the destination is support, never a
-collision.
+Changes of state are read from each object's trajectory (`PoseTracker` samples
+its centre of mass and orientation every `TRACK_EVERY` steps, so a step is exact
+to that many steps; distances are horizontal, between centres of mass) and its
+catalogue ``shape``, because the same numbers mean different things for
+different shapes. Thresholds:
+
+* falls off: it ends more than `FALL_DROP` below the surface it stood on (the
+  target: the surface it was placed on); the step is the first sample below. An
+  object that falls off is said to fall off, nothing else;
+* tips over: its up axis ends more than `TIP_DEGREES` from where it pointed at
+  the start (the pose it had settled in, the target's at release; not world up);
+  the step is the first sample beyond. A ``sphere`` never tips over: its tilt is
+  meaningless, a ball that rolls 5 cm turns about 85 degrees. A
+  ``lying_cylinder`` turning about its long axis is rolling, not tipping: it tips
+  over only when that axis itself turns more than `TIP_DEGREES` out of the
+  horizontal (it stands up on end);
+* rolls: a ``sphere`` that ends more than `ROLL_DISTANCE` from its start; a
+  ``lying_cylinder`` that does and has turned about its own long axis by more
+  than `ROLL_TURN_DEGREES` net (one that slid is pushed); an upright
+  ``cylinder`` that tipped over, came to lie on its side (tilt beyond
+  `LIE_DEGREES`) and then ends more than `ROLL_DISTANCE` from where it first
+  lay, having turned about its long axis by more than `ROLL_TURN_DEGREES` since
+  (both outcomes: ``tips_over`` first, ``rolls`` at a later step). The step is
+  the first sample beyond the distance;
+* pushed: an obstacle that did none of that and ends more than `PUSH_DISTANCE`
+  from its start (a ``box`` or ``irregular`` object tips over or is pushed); the
+  step is the first sample beyond.
+
+Resting contact with the destination is support, never a collision. Only
+obstacles that something reached (and the target) get changes of state.
+
+Outcomes are listed in the order they happened: by step, then interactions
+before changes of state (in `OUTCOME_KINDS` order), then in the order they were
+derived (a cause before what it caused), so "then" and "after" can be read off
+the list. Every outcome with a cause carries its evidence: the contact event
+through which the cause happened (the pair of the causing interaction's
+subject and object), the hardest of that pair's events that began no later than
+the outcome's step. For a change of state of X caused by ``hit``/``lands_on``/
+``knocks`` touching X, that is the contact between the one that touched X and
+X; for ``knocks(A, B)`` caused by the interaction that reached A, it is that
+interaction's contact with A (A moved because of it before it struck B; the
+A-B contact is the knock itself, not its cause). No such event (the change
+began before the contact did) leaves ``evidence`` -1 and ``impulse`` 0.0.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +65,7 @@ from bila_sim.facts import (
     AGENTS,
     DESTINATION_ID,
     FIRST_OBSTACLE_ID,
+    OUTCOME_KINDS,
     TARGET_ID,
     ContactEvent,
     Outcome,
@@ -37,6 +75,15 @@ TIP_DEGREES = 45.0
 FALL_DROP = 0.05
 ROLL_DISTANCE = 0.05
 PUSH_DISTANCE = 0.02
+LIE_DEGREES = 75.0
+"""A tipped cylinder lies on its side from this tilt on (its fall there moves its centre
+of mass 3-5 cm, which is not rolling)."""
+ROLL_TURN_DEGREES = 45.0
+"""A cylinder on its side has rolled, not slid or spun round, when it turned about its own
+long axis this much in all (rolling `ROLL_DISTANCE` turns the 10 cm vase 57 degrees, the
+4.5 cm flashlight 127)."""
+TRACK_EVERY = 10
+"""Poses are sampled every this many steps (20 ms): an outcome's step is that exact."""
 MERGE_GAP = 10
 """Contacts of one pair separated by at most this many steps are one event."""
 
@@ -56,10 +103,10 @@ class ContactRecorder:
     ignored). Only contacts that can be collisions are recorded: those of the
     target, hand or forearm with anything, and between two obstacles. An
     obstacle resting on the destination is support, not an event. Call
-    `record` after every physics step.
+    `record` after every physics step of ``timestep`` seconds.
     """
 
-    def __init__(self, geom_instance: np.ndarray) -> None:
+    def __init__(self, geom_instance: np.ndarray, timestep: float) -> None:
         # Per geom pair, precomputed once: the instance pair code (lo * 256 + hi, 0 when the
         # contact is not recorded) and whether it is the target touching something. A step
         # then costs two fancy-indexing operations, not a Python loop over contacts.
@@ -69,6 +116,7 @@ class ContactRecorder:
         self._code = np.where(recorded, lo * 256 + hi, 0)
         self._target = (lo != hi) & (((lo == TARGET_ID) & (hi > TARGET_ID)) |
                                      ((hi == TARGET_ID) & (lo == DESTINATION_ID)))
+        self._dt = float(timestep)
         self._open: dict[tuple[int, int], list] = {}
         self._closed: list[ContactEvent] = []
 
@@ -91,64 +139,151 @@ class ContactRecorder:
         return touching
 
     def _touch(self, pair: tuple[int, int], step: int, force: float, pos: np.ndarray) -> None:
+        # One call per contact point: the peak is one point's, the impulse sums all of them
+        # (the pair's total normal force) over the event's steps.
         event = self._open.get(pair)
         if event is None:
-            self._open[pair] = [step, step, force, tuple(float(x) for x in pos)]
+            self._open[pair] = [step, step, force, tuple(float(x) for x in pos), force * self._dt]
             return
         event[1] = step
+        event[4] += force * self._dt
         if force > event[2]:
             event[2], event[3] = force, tuple(float(x) for x in pos)
 
     def _close_stale(self, step: int) -> None:
         for pair in [p for p, e in self._open.items() if step - e[1] > MERGE_GAP]:
-            onset, offset, force, pos = self._open.pop(pair)
-            self._closed.append(ContactEvent(*pair, onset, offset, force, pos))
+            self._closed.append(ContactEvent(*pair, *self._open.pop(pair)))
 
     def events(self) -> list[ContactEvent]:
         """All events so far (open ones end at their last contact), by onset then pair."""
-        pending = [ContactEvent(*p, e[0], e[1], e[2], e[3]) for p, e in self._open.items()]
+        pending = [ContactEvent(*p, *e) for p, e in self._open.items()]
         return sorted(self._closed + pending, key=lambda e: (e.onset, e.a, e.b))
 
 
-@dataclass(frozen=True)
-class BodyState:
-    """Where one instance started and ended, and the surface it started on."""
+class PoseTracker:
+    """Samples where the tracked instances are and how they are turned, for outcomes.
 
-    id: int
-    start_pos: np.ndarray
-    start_up: np.ndarray
-    end_pos: np.ndarray
-    end_up: np.ndarray
-    surface_z: float
-    rolls: bool
-
-
-def tilt_degrees(start_up: np.ndarray, end_up: np.ndarray) -> float:
-    """Angle between an object's up axis at the start and at the end."""
-    cos = float(np.clip(np.dot(start_up, end_up), -1.0, 1.0))
-    return float(np.degrees(np.arccos(cos)))
-
-
-def derive_outcomes(events: list[ContactEvent], states: dict[int, BodyState],
-                    final_contacts: set[tuple[int, int]], moved_step: dict[int, int]) -> list[Outcome]:
-    """Outcomes of an episode, in the order they happened.
-
-    ``states`` holds every obstacle and the target; ``final_contacts`` the
-    instance pairs (a < b) touching at the end; ``moved_step`` the first step at
-    which each instance had moved more than `PUSH_DISTANCE` (absent if never).
+    ``bodies`` are the MuJoCo body ids of instances ``ids`` (every obstacle and the
+    target), ``shapes`` their catalogue shapes and ``surface_z`` the height of the
+    surface each stood on (the target: where it is placed). Call `sample` every
+    `TRACK_EVERY` steps (one copy of two small arrays for all bodies at once), and
+    `start` to make the latest sample an instance's reference pose (the target's,
+    at release; the others' is the first sample).
     """
-    outcomes: list[Outcome] = []
+
+    def __init__(self, ids: list[int], bodies: list[int], shapes: list[str], surface_z: list[float]) -> None:
+        self.ids = list(ids)
+        self.shapes = list(shapes)
+        self.surface_z = np.asarray(surface_z, float)
+        self._bodies = np.asarray(bodies, np.int64)
+        self._first = dict.fromkeys(self.ids, 0)
+        self._steps: list[int] = []
+        self._pos: list[np.ndarray] = []
+        self._rot: list[np.ndarray] = []
+
+    def sample(self, step: int, data) -> None:
+        """Take the poses at ``step`` (once per step: a second call for the same step is ignored).
+
+        Positions are centres of mass: a body's origin is the centre of the face it rests on,
+        which for a ball moves sideways as it turns in place, and for a bottle lying on its side
+        swings round whenever it turns on the spot."""
+        if self._steps and self._steps[-1] == step:
+            return
+        self._steps.append(step)
+        self._pos.append(data.xipos[self._bodies])
+        self._rot.append(data.xmat[self._bodies])
+
+    def start(self, instance_id: int) -> None:
+        """Measure ``instance_id``'s changes from the latest sample on."""
+        self._first[instance_id] = len(self._steps) - 1
+
+    def track(self, instance_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps (T,), positions (T, 3) and rotation matrices (T, 3, 3) of one instance, from its start."""
+        k, first = self.ids.index(instance_id), self._first[instance_id]
+        pos = np.stack(self._pos[first:])[:, k]
+        rot = np.stack(self._rot[first:])[:, k].reshape(-1, 3, 3)
+        return np.asarray(self._steps[first:]), pos, rot
+
+    def end_position(self, instance_id: int) -> np.ndarray:
+        """Where ``instance_id`` was at the last sample."""
+        return self._pos[-1][self.ids.index(instance_id)].copy()
+
+
+def _first(mask: np.ndarray) -> int:
+    return int(np.argmax(mask))
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between unit vectors, row by row."""
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+
+
+def _roll(rot: np.ndarray, axis: int) -> float:
+    """Net turn (degrees) about the body's own ``axis`` (0 x, 2 z) over the samples: the sum
+    of the signed turn between consecutive samples, so that wobbling cancels and rolling,
+    which goes one way, adds up. Turning about the vertical is not rolling and not counted."""
+    rel = np.einsum("tji,tjk->tik", rot[:-1], rot[1:])  # each sample's rotation in the previous frame
+    a, b = (2, 1) if axis == 0 else (1, 0)
+    return abs(float(np.degrees(np.arctan2(rel[:, a, b], rel[:, b, b])).sum()))
+
+
+def changes_of_state(shape: str, steps: np.ndarray, pos: np.ndarray, rot: np.ndarray,
+                     surface_z: float) -> list[tuple[str, int]]:
+    """What became of one object, as (kind, step) in order, from its samples (the first is its
+    start; positions are centres of mass) and its shape, by the rules in the module docstring."""
+    if pos[-1, 2] < surface_z - FALL_DROP:
+        return [("falls_off", int(steps[_first(pos[:, 2] < surface_z - FALL_DROP)]))]
+    up = rot[:, :, 2]
+    if shape == "sphere":
+        tilt = np.zeros(len(steps))
+    elif shape == "lying_cylinder":
+        elevation = np.degrees(np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0)))  # of the long (x) axis
+        tilt = np.abs(elevation - elevation[0])
+    else:
+        tilt = _angle(up, up[0])
+    if tilt[-1] > TIP_DEGREES:
+        k = _first(tilt > TIP_DEGREES)
+        out = [("tips_over", int(steps[k]))]
+        lying = tilt > LIE_DEGREES
+        if shape == "cylinder" and lying.any():
+            k = _first(lying)  # rolling is measured from where it came to lie, not the fall there
+            rolled = np.linalg.norm(pos[k:, :2] - pos[k, :2], axis=1) > ROLL_DISTANCE
+            if rolled[-1] and _roll(rot[k:], 2) > ROLL_TURN_DEGREES:
+                out.append(("rolls", int(steps[k + _first(rolled)])))
+        return out
+    moved = np.linalg.norm(pos[:, :2] - pos[0, :2], axis=1)
+    if moved[-1] > ROLL_DISTANCE and (shape == "sphere" or
+                                      (shape == "lying_cylinder" and _roll(rot, 0) > ROLL_TURN_DEGREES)):
+        return [("rolls", int(steps[_first(moved > ROLL_DISTANCE)]))]
+    if moved[-1] > PUSH_DISTANCE:
+        return [("pushed", int(steps[_first(moved > PUSH_DISTANCE)]))]
+    return []
+
+
+_RANK = {kind: n for n, kind in enumerate(OUTCOME_KINDS)}
+
+
+def derive_outcomes(events: list[ContactEvent], tracker: PoseTracker,
+                    final_contacts: set[tuple[int, int]]) -> list[Outcome]:
+    """Outcomes of an episode, in the order they happened, each cause with its evidence.
+
+    ``tracker`` holds the trajectories of every obstacle and the target;
+    ``final_contacts`` the instance pairs (a < b) touching at the end.
+    """
+    found: list[tuple[str, int, int, int, int]] = []  # kind, subject, object, step, cause (index in found)
 
     def add(kind: str, subject: int, obj: int, step: int, cause: int) -> int:
-        outcomes.append(Outcome(kind, subject, obj, step, cause))
-        return len(outcomes) - 1
+        found.append((kind, subject, obj, step, cause))
+        return len(found) - 1
 
     first_touch: dict[int, int] = {}  # obstacle -> index of the interaction that first reached it
+    hits: set[tuple[int, int]] = set()
     for e in events:
         agent, other = (e.a, e.b) if e.a in AGENTS else (e.b, e.a)
         if agent in AGENTS and other >= FIRST_OBSTACLE_ID:
-            if (agent, other) in {(o.subject, o.object) for o in outcomes if o.kind == "hit"}:
+            if (agent, other) in hits:
                 continue
+            hits.add((agent, other))
             i = add("hit", agent, other, e.onset, -1)
             first_touch.setdefault(other, i)
         elif e.a >= FIRST_OBSTACLE_ID and e.b >= FIRST_OBSTACLE_ID:
@@ -157,33 +292,52 @@ def derive_outcomes(events: list[ContactEvent], states: dict[int, BodyState],
                 if mover in first_touch and struck not in first_touch:
                     first_touch[struck] = add("knocks", mover, struck, e.onset, first_touch[mover])
                     break
-    target = states.get(TARGET_ID)
-    if target is not None:
+    if TARGET_ID in tracker.ids:
         on_surface = (DESTINATION_ID, TARGET_ID) in final_contacts
         below = sorted(p for p in final_contacts if TARGET_ID in p and max(p) >= FIRST_OBSTACLE_ID)
+        surface_z = tracker.surface_z[tracker.ids.index(TARGET_ID)]
         # Resting on an obstacle and not on the surface: the obstacle carries it.
-        if below and not on_surface and target.end_pos[2] > target.surface_z - FALL_DROP:
+        if below and not on_surface and tracker.end_position(TARGET_ID)[2] > surface_z - FALL_DROP:
             obstacle = max(below[0])
-            hit = next((i for i, o in enumerate(outcomes)
-                        if o.kind == "hit" and o.subject == TARGET_ID and o.object == obstacle), -1)
-            i = add("lands_on", TARGET_ID, obstacle, outcomes[hit].step if hit >= 0 else 0, hit)
+            hit = next((i for i, o in enumerate(found) if o[:3] == ("hit", TARGET_ID, obstacle)), -1)
+            i = add("lands_on", TARGET_ID, obstacle, found[hit][3] if hit >= 0 else 0, hit)
             first_touch.setdefault(obstacle, i)
-    for body_id in sorted(states):
-        s = states[body_id]
+    for body_id, shape, surface_z in sorted(zip(tracker.ids, tracker.shapes, tracker.surface_z, strict=True)):
         cause = first_touch.get(body_id, -1)
         if body_id == TARGET_ID:
-            cause = next((i for i, o in enumerate(outcomes) if o.subject == TARGET_ID), -1)
+            cause = next((i for i, o in enumerate(found) if o[1] == TARGET_ID), -1)
         elif cause < 0:
             continue  # untouched obstacles did nothing worth saying, whatever the solver did
-        step = moved_step.get(body_id, outcomes[cause].step if cause >= 0 else 0)
-        moved = float(np.linalg.norm(s.end_pos[:2] - s.start_pos[:2]))
-        if s.end_pos[2] < s.surface_z - FALL_DROP:
-            add("falls_off", body_id, DESTINATION_ID, step, cause)
-        elif tilt_degrees(s.start_up, s.end_up) > TIP_DEGREES:
-            add("tips_over", body_id, -1, step, cause)
-        elif s.rolls and moved > ROLL_DISTANCE:
-            add("rolls", body_id, -1, step, cause)
-        elif moved > PUSH_DISTANCE and body_id != TARGET_ID:
-            add("pushed", body_id, -1, step, cause)
+        for kind, step in changes_of_state(shape, *tracker.track(body_id), float(surface_z)):
+            if kind != "pushed" or body_id != TARGET_ID:
+                add(kind, body_id, -1 if kind != "falls_off" else DESTINATION_ID, step, cause)
+    return _in_order(found, events)
+
+
+def _in_order(found: list[tuple[str, int, int, int, int]], events: list[ContactEvent]) -> list[Outcome]:
+    """``found`` sorted by (step, kind, derivation order), causes re-indexed, evidence attached."""
+    order = sorted(range(len(found)), key=lambda i: (found[i][3], _RANK[found[i][0]], i))
+    new_index = {old: new for new, old in enumerate(order)}
+    outcomes = []
+    for old in order:
+        kind, subject, obj, step, cause = found[old]
+        if cause < 0:
+            outcomes.append(Outcome(kind, subject, obj, step, -1))
+            continue
+        evidence = evidence_event(events, found[cause][1], found[cause][2], subject, step)
+        outcomes.append(Outcome(kind, subject, obj, step, new_index[cause], evidence,
+                                events[evidence].impulse if evidence >= 0 else 0.0))
     return outcomes
 
+
+def evidence_event(events: list[ContactEvent], a: int, b: int, subject: int, step: int) -> int:
+    """Index of the hardest contact between ``a`` and ``b`` (the causing interaction's pair) that
+    involves ``subject`` and began no later than ``step``; -1 if there is none."""
+    pair = (min(a, b), max(a, b))
+    if subject not in pair:
+        return -1
+    best = -1
+    for k, e in enumerate(events):
+        if (e.a, e.b) == pair and e.onset <= step and (best < 0 or e.impulse > events[best].impulse):
+            best = k
+    return best
