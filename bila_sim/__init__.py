@@ -36,6 +36,7 @@ from bila_sim.facts import (  # noqa: E402
     TARGET_ID,
     ContactEvent,
     Outcome,
+    Thing,
     is_collision,
     touched_obstacles,
 )
@@ -56,6 +57,7 @@ from bila_sim.world import (  # noqa: E402
     make_scene,
     obstacles,
     sample_scene,
+    scene_things,
     targets,
 )
 
@@ -64,7 +66,8 @@ __all__ = [
     "OUTCOME_KINDS", "ROOMS", "TARGET_ID", "AssetError", "BilaError", "ConfigError", "ContactEvent", "DatasetDir",
     "DatasetError", "Episode", "EpisodeRecord", "GeneratorConfig", "GeometricAttention", "Instance",
     "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation", "Outcome", "PlacementPolicy",
-    "Plan", "Scene", "SceneOptions", "SceneSamplingError", "UnknownNameError", "episode_rng", "generate",
+    "Plan", "Scene", "SceneOptions", "SceneSamplingError", "Thing", "UnknownNameError", "episode_rng", "generate",
     "get_destination", "get_object", "get_room", "instance_boxes", "is_collision", "load_config", "make_scene",
-    "observation_strip", "obstacles", "run_episode", "sample_scene", "targets", "touched_obstacles",
+    "observation_strip", "obstacles", "run_episode", "sample_scene", "scene_things", "targets",
+    "touched_obstacles",
 ]

@@ -25,13 +25,14 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from bila_sim.episode.events import PUSH_DISTANCE, BodyState, ContactRecorder, derive_outcomes, instance_pairs
+from bila_sim.episode.events import TRACK_EVERY, ContactRecorder, PoseTracker, derive_outcomes, instance_pairs
 from bila_sim.episode.policy import AttentionProvider, GeometricAttention, PlacementPolicy, Plan
 from bila_sim.errors import ConfigError
-from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, is_collision
+from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, Thing, is_collision
 from bila_sim.language import grammar as captioning
 from bila_sim.world import physics
 from bila_sim.world.scene import Observation, Scene, SceneOptions, instance_boxes, sample_scene
+from bila_sim.world.view import scene_things
 
 MAX_SPEED = 15.0
 """Any body faster than this (m/s) means the solver exploded: nothing that falls off
@@ -89,6 +90,7 @@ class Episode:
     events: list[ContactEvent]
     outcomes: list[Outcome]
     captions: list[captioning.Caption]
+    things: tuple[Thing, ...]
     collision: bool
     first_hit_step: int
     steps: int
@@ -115,10 +117,10 @@ def run_episode(index: int, rng: np.random.Generator, scene_options: SceneOption
         attention_map = np.clip(provider(scene, obs), 0.0, 1.0).astype(np.float32)
         plan = policy.plan(scene, obs, attention_map, rng)
         result = act(scene, plan, motion)
-        names = {i.id: i.name for i in scene.instances}
-        texts = captioning.describe(result.outcomes, names, scene.destination.name, rng, n_captions)
+        things = scene_things(scene, obs)
+        texts = captioning.describe(result.outcomes, things, scene.destination.name, plan.surface, rng, n_captions)
         return Episode(index, scene, obs, attention_map, plan, instance_boxes(obs.segmentation),
-                       result.events, result.outcomes, texts, is_collision(result.outcomes),
+                       result.events, result.outcomes, texts, things, is_collision(result.outcomes),
                        result.first_hit_step, result.steps, result.release_step,
                        scene.settled_qpos.copy())
     finally:
@@ -173,10 +175,10 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
     _teleport(scene, hand_start, hand_q)
     if d.ncon and np.min(d.contact.dist[: d.ncon]) < -MAX_START_PENETRATION:
         raise EpisodeRejected("start_penetration", "the hand arrived inside something")
-    recorder = ContactRecorder(scene.geom_instance)
     dt = m.opt.timestep
-    states = _start_states(scene)
-    moved_step: dict[int, int] = {}
+    recorder = ContactRecorder(scene.geom_instance, dt)
+    tracker = _tracker(scene, float(plan.position[2]))
+    tracker.sample(0, d)  # every obstacle's start: the settled scene, before the hand moves
     travel = float(np.dot(end - start, direction))
     approach = int(np.ceil(min(travel / motion.approach_speed, motion.max_approach_seconds) / dt))
     retract = int(np.ceil(motion.retract_distance / motion.retract_speed / dt))
@@ -197,18 +199,19 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
             release_step = step
             d.eq_active[m.equality("grasp").id] = 0
             # The target's own outcomes are measured from where it was let go.
-            states[TARGET_ID] = ("target", d.body("target").xpos.copy(), _up(d, "target"),
-                                 float(plan.position[2]), scene.target.rolls)
-        if step % 10 == 0:
+            tracker.sample(step, d)
+            tracker.start(TARGET_ID)
+        if step % TRACK_EVERY == 0:
             _check_glitch(d)
-            _track_moves(scene, states, step, moved_step)
+            tracker.sample(step, d)
         if observer is not None:
             observer(step)
     _check_glitch(d)
+    tracker.sample(step, d)
     events = recorder.events()
     lo, hi, _ = instance_pairs(d, scene.geom_instance)
     contacts = set(zip(lo.tolist(), hi.tolist(), strict=True))
-    outcomes = derive_outcomes(events, _end_states(scene, states), contacts, moved_step)
+    outcomes = derive_outcomes(events, tracker, contacts)
     first_hit = next((o.step for o in outcomes if o.kind == "hit"), -1)
     return ActionResult(events, outcomes, first_hit, step + 1, release_step)
 
@@ -234,38 +237,19 @@ def _check_glitch(d: mujoco.MjData) -> None:
         raise EpisodeRejected("warning", ", ".join(warnings))
 
 
-def _up(d: mujoco.MjData, body: str) -> np.ndarray:
-    return d.body(body).xmat.reshape(3, 3)[:, 2].copy()
-
-
-def _start_states(scene: Scene) -> dict[int, tuple[str, np.ndarray, np.ndarray, float, bool]]:
-    """Start pose of every obstacle and the target (the target's is taken at release)."""
-    d = scene.data
-    out = {}
+def _tracker(scene: Scene, target_z: float) -> PoseTracker:
+    """A tracker of every obstacle (from its settled pose) and the target (placed at ``target_z``)."""
+    ids, bodies, shapes, heights = [], [], [], []
     for inst in scene.instances:
-        if inst.role not in ("obstacle", "target"):
-            continue
         if inst.role == "obstacle":
-            place = scene.placements[inst.id - FIRST_OBSTACLE_ID]
-            z = scene.surfaces[place.surface].center[2]
-            rolls = scene.obstacles[inst.id - FIRST_OBSTACLE_ID].rolls
+            k = inst.id - FIRST_OBSTACLE_ID
+            shape, z = scene.obstacles[k].shape, scene.surfaces[scene.placements[k].surface].center[2]
+        elif inst.role == "target":
+            shape, z = scene.target.shape, target_z
         else:
-            z, rolls = np.nan, scene.target.rolls
-        out[inst.id] = (inst.body, d.body(inst.body).xpos.copy(), _up(d, inst.body), float(z), rolls)
-    return out
-
-
-def _track_moves(scene: Scene, states, step: int, moved_step: dict[int, int]) -> None:
-    d = scene.data
-    for inst_id, (body, start, _, _, _) in states.items():
-        if inst_id not in moved_step and inst_id != TARGET_ID:
-            if np.linalg.norm(d.body(body).xpos[:2] - start[:2]) > PUSH_DISTANCE:
-                moved_step[inst_id] = step
-
-
-def _end_states(scene: Scene, states) -> dict[int, BodyState]:
-    d = scene.data
-    out = {}
-    for inst_id, (body, start, up, z, rolls) in states.items():
-        out[inst_id] = BodyState(inst_id, start, up, d.body(body).xpos.copy(), _up(d, body), z, rolls)
-    return out
+            continue
+        ids.append(inst.id)
+        bodies.append(scene.model.body(inst.body).id)
+        shapes.append(shape)
+        heights.append(float(z))
+    return PoseTracker(ids, bodies, shapes, heights)

@@ -26,9 +26,10 @@ from bila_sim.world.scene import (
     make_scene,
     sample_scene,
 )
+from bila_sim.world.view import scene_things
 
 __all__ = [
     "DESTINATIONS", "HEAD_CAMERA", "OBJECTS", "ROOMS", "TARGET_CAMERA", "CameraInfo", "DestinationType", "Instance",
     "ObjectType", "Observation", "RoomType", "Scene", "SceneOptions", "catalog_dict", "get_destination",
-    "get_object", "get_room", "instance_boxes", "make_scene", "obstacles", "sample_scene", "targets",
+    "get_object", "get_room", "instance_boxes", "make_scene", "obstacles", "sample_scene", "scene_things", "targets",
 ]

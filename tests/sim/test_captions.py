@@ -1,8 +1,9 @@
 """The caption grammar: truthful, varied, deterministic references from hand-made outcome lists.
 
-No simulation here: every episode is an `Outcome` list built by hand (or by a small
-generator that follows `derive_outcomes`' rules), so the tests are fast and each
-one pins down the sentence structure it is about.
+No simulation here: every episode is an `Outcome` list and a `Thing` tuple built by
+hand (or by a small generator that follows `derive_outcomes`' rules), so the tests
+are fast and each one pins down the sentence structure it is about. Every caption
+is also parsed back: `caption_facts` must return exactly its facts.
 """
 
 from __future__ import annotations
@@ -11,11 +12,12 @@ import re
 
 import numpy as np
 import pytest
+from situations import random_episode, things_of, with_evidence
 
 from bila_sim.errors import ConfigError, UnknownNameError
-from bila_sim.facts import AGENTS, FIRST_OBSTACLE_ID, TARGET_ID, Outcome, is_collision
+from bila_sim.facts import TARGET_ID, Outcome, is_collision
 from bila_sim.language.grammar import Caption, describe, display_name, required
-from bila_sim.language.parse import mentioned_objects
+from bila_sim.language.parse import caption_facts, mentioned_objects
 from bila_sim.world import catalog
 
 NAMES = {1: "desk", 2: "hand", 3: "forearm", 4: "plastic_bottle", 5: "apple", 6: "white_cup",
@@ -58,7 +60,7 @@ EPISODES: dict[str, tuple[list[Outcome], dict[int, str]]] = {
 
 def captions_for(name: str, seed: int = 0, n_refs: int = 5) -> list[Caption]:
     outcomes, names = EPISODES[name]
-    return describe(outcomes, names, names[1], np.random.default_rng(seed), n_refs)
+    return describe(outcomes, things_of(names), names[1], 0, np.random.default_rng(seed), n_refs)
 
 
 def involved(outcomes: list[Outcome], stated: tuple[int, ...]) -> set[int]:
@@ -69,19 +71,21 @@ def involved(outcomes: list[Outcome], stated: tuple[int, ...]) -> set[int]:
 
 def check_invariants(outcomes: list[Outcome], names: dict[int, str], seed: int, n_refs: int = 5) -> None:
     """Everything every caption of every episode must satisfy."""
-    destination = names[1]
-    refs = describe(outcomes, names, destination, np.random.default_rng(seed), n_refs)
+    destination, things = names[1], things_of(names, seed)
+    refs = describe(outcomes, things, destination, 0, np.random.default_rng(seed), n_refs)
     assert [c.lang for c in refs] == ["en"] * n_refs + ["ja"] * n_refs
-    assert refs == describe(outcomes, names, destination, np.random.default_rng(seed), n_refs)
+    assert refs == describe(outcomes, things, destination, 0, np.random.default_rng(seed), n_refs)
     must = required(outcomes)
     for lang in ("en", "ja"):
         assert len({c.text for c in refs if c.lang == lang}) >= min(3, n_refs)
     for c in refs:
+        assert caption_facts(c.text, c.lang) == c.facts, c.text
         assert list(c.stated) == sorted(set(c.stated)) and all(0 <= i < len(outcomes) for i in c.stated)
         assert must <= set(c.stated), (c, must)
         assert all(outcomes[i].cause in c.stated for i in c.stated if outcomes[i].cause >= 0)
         ids = involved(outcomes, c.stated)
-        assert mentioned_objects(c.text, c.lang) <= {names[i] for i in ids | {TARGET_ID}}, c.text
+        mentioned = {names[i] for i in ids | {TARGET_ID}} | _located_by(c.facts)
+        assert mentioned_objects(c.text, c.lang) <= mentioned | _cleared(c.facts), c.text
         for i in ids:
             assert display_name(names[i], c.lang).lower() in c.text.lower(), (c.text, names[i])
             if c.lang == "ja":
@@ -93,7 +97,20 @@ def check_invariants(outcomes: list[Outcome], names: dict[int, str], seed: int, 
             assert c.text.endswith("。") and c.text.count("。") == 1 and c.text.isascii() is False, c.text
     if not is_collision(outcomes):
         for c in refs:
-            assert re.search(r"without|safely", c.text) or re.search("ずに|ことなく", c.text), c.text
+            safe = r"(?i)without|nothing|clear of|avoid|no collision|no contact|unhindered|ずに|ことなく|避けて"
+            assert re.search(safe, c.text), c.text
+            assert any(f.startswith("safe(") for f in c.facts), c
+
+
+def _located_by(facts: tuple[str, ...]) -> set[str]:
+    """Objects a caption names only to say where another one is ("the apple behind the book")."""
+    return {f.split(",")[1].rstrip(")") for f in facts
+            if f.startswith(("behind(", "front(", "left_of(", "right_of(", "next_to("))}
+
+
+def _cleared(facts: tuple[str, ...]) -> set[str]:
+    """Obstacles a safe caption says nothing touches."""
+    return {f.split(",")[1].rstrip(")").split("@")[0] for f in facts if f.startswith("clear(")}
 
 
 # ---- display names and grounding ------------------------------------------------------------
@@ -153,7 +170,7 @@ def test_seeds_change_the_wording(episode: str):
 
 def test_primary_interaction_and_major_consequences_are_required():
     outcomes, _ = EPISODES["long_chain"]
-    assert required(outcomes) == {0, 1, 2, 4, 5}  # the push of the apple (3) is optional
+    assert required(outcomes) == {0, 1}  # the apple knocks the cup (its first major); the rest is optional
     outcomes, _ = EPISODES["lands_on_tips"]
     assert {1, 2} <= required(outcomes)
     outcomes, _ = EPISODES["many_hits"]
@@ -171,12 +188,14 @@ def test_minor_outcomes_are_sometimes_stated_and_sometimes_not():
 
 
 def test_chain_names_every_link():
-    for c in captions_for("chain"):
-        assert c.stated == (0, 1, 2, 3)
+    assert required(EPISODES["chain"][0]) == {0, 2}  # the apple rolls (step 12) before it knocks the cup
+    full = [c for seed in range(20) for c in captions_for("chain", seed) if c.stated == (0, 1, 2, 3)]
+    assert full  # the rest of the chain is told now and then, always from its start
+    for c in full:
         if c.lang == "en":
-            assert {"plastic bottle", "apple", "white cup", "desk"} <= set(_words_of(c.text))
+            assert {"plastic bottle", "apple", "white cup"} <= set(_words_of(c.text))
         else:
-            assert all(w in c.text for w in ("ペットボトル", "りんご", "白いコップ", "机"))
+            assert all(w in c.text for w in ("ペットボトル", "りんご", "白いコップ"))
 
 
 def _words_of(text: str) -> list[str]:
@@ -187,13 +206,16 @@ def _words_of(text: str) -> list[str]:
 def test_lands_on_is_said_as_landing():
     for c in captions_for("lands_on_tips"):
         if c.lang == "en":
-            assert re.search(r"on top of|come to rest on|resting on", c.text), c.text
+            assert re.search(r"on top of|come to rest on|resting on|sitting on|land on|come down on|stacked on|"
+                             r"touch down on|perch|atop|settle|rest on|sit on|balanced|alight|stop on|wind up|"
+                             r"finish up|drop onto|lie on top|stacked", c.text), c.text
         else:
-            assert "の上" in c.text, c.text
+            assert re.search("の上|覆いかぶさ|のしかか|乗り上げ", c.text), c.text
 
 
 def test_hand_and_forearm_are_named_as_the_robot():
-    texts = [c.text for seed in range(5) for c in captions_for("hand_and_forearm", seed)]
+    texts = [c.text for seed in range(5) for episode in ("hand_and_forearm", "forearm_only")
+             for c in captions_for(episode, seed)]
     en = " ".join(t for t in texts if t.isascii())
     assert re.search(r"hand|gripper|fingers", en) and re.search(r"arm|forearm", en)
     ja = "".join(t for t in texts if not t.isascii())
@@ -204,7 +226,7 @@ def test_consequences_are_said_of_their_own_object():
     # The apple rolls; the white cup, touched by the forearm, does nothing.
     outcomes = [Outcome("hit", 4, 5, 10, -1), Outcome("hit", 3, 6, 11, -1), Outcome("rolls", 5, -1, 14, 0)]
     for seed in range(20):
-        for c in describe(outcomes, NAMES, "desk", np.random.default_rng(seed)):
+        for c in describe(outcomes, things_of(NAMES), "desk", 0, np.random.default_rng(seed)):
             separator = ", " if c.lang == "en" else "、"
             cup, apple = display_name("white_cup", c.lang), display_name("apple", c.lang)
             for part in c.text.split(separator):
@@ -215,17 +237,22 @@ def test_consequences_are_said_of_their_own_object():
 def test_safe_placement_with_the_target_tipping_over():
     for c in captions_for("safe_tips_over"):
         assert c.stated == (0,)
-        assert re.search(r"fall over|tip over|topple|倒|転倒|ひっくり返", c.text), c.text
+        assert re.search(r"fall|tip|toppl|keel|on its side|knocked|go down|tumble|flip|overturn|go over|capsize|flop|"
+                         r"pitch over|balance|come down|crash over|clatter over|upend|brought down|tilt|slump|collapse|"
+                         r"倒|転倒|ひっくり返|横転|転ぶ|転げる", c.text), c.text
     for c in captions_for("safe"):
         assert c.stated == ()
         assert not re.search(r"fall|tip|topple|roll|倒|落|転が", c.text), c.text
+        assert "safe(plastic_bottle)" in c.facts
 
 
 def test_duplicated_types_never_get_a_bare_definite_article():
     for seed in range(10):
         for c in captions_for("duplicates", seed) + captions_for("three_cups", seed):
             if c.lang == "en":
-                assert not re.search(r"\bthe (apple|white cup)\b", c.text, re.IGNORECASE), c.text
+                assert not re.search(r"\bthe (apple|white cup)\b(?! (on|in|at|to|next|beside|behind|just|close|near"
+                                     r"|further|farther|furthest|farthest|closer|closest|nearest|nearer|over|toward|adjacent|neighbouring|by|alongside"
+                                     r"|directly|right|left|along))", c.text, re.IGNORECASE), c.text
 
 
 def test_fewer_references_and_none():
@@ -237,52 +264,13 @@ def test_fewer_references_and_none():
 # ---- property test over generated episodes ----------------------------------------------------
 
 
-def random_episode(rng: np.random.Generator) -> tuple[list[Outcome], dict[int, str]]:
-    """A valid outcome list, built by `derive_outcomes`' rules: hits and knocks in time order
-    (a knock only from an obstacle the robot reached, to one it had not), maybe a lands_on,
-    then at most one change of state per reached obstacle and for the target."""
-    pool = [o.name for o in catalog.obstacles()][: int(rng.integers(3, 26))]  # small pools repeat types
-    ids = list(range(FIRST_OBSTACLE_ID, FIRST_OBSTACLE_ID + int(rng.integers(1, 8))))
-    destination = catalog.DESTINATIONS[int(rng.integers(len(catalog.DESTINATIONS)))].name
-    target = catalog.targets()[int(rng.integers(len(catalog.targets())))].name
-    names = {1: destination, 2: "hand", 3: "forearm", 4: target,
-             **{i: pool[int(rng.integers(len(pool)))] for i in ids}}
-    outcomes: list[Outcome] = []
-    first_touch: dict[int, int] = {}
-    for step in range(int(rng.integers(0, 7))):
-        untouched = [i for i in ids if i not in first_touch]
-        if first_touch and untouched and rng.random() < 0.4:
-            mover = sorted(first_touch)[int(rng.integers(len(first_touch)))]
-            struck = untouched[int(rng.integers(len(untouched)))]
-            first_touch[struck] = len(outcomes)
-            outcomes.append(Outcome("knocks", mover, struck, step, first_touch[mover]))
-            continue
-        agent, other = AGENTS[int(rng.integers(3))], ids[int(rng.integers(len(ids)))]
-        if any(o.kind == "hit" and (o.subject, o.object) == (agent, other) for o in outcomes):
-            continue
-        first_touch.setdefault(other, len(outcomes))
-        outcomes.append(Outcome("hit", agent, other, step, -1))
-    if rng.random() < 0.3:
-        under = ids[int(rng.integers(len(ids)))]
-        hit = next((i for i, o in enumerate(outcomes) if o.kind == "hit" and o.subject == TARGET_ID
-                    and o.object == under), -1)
-        first_touch.setdefault(under, len(outcomes))
-        outcomes.append(Outcome("lands_on", TARGET_ID, under, 9, hit))
-    target_cause = next((i for i, o in enumerate(outcomes) if o.subject == TARGET_ID), -1)
-    for body in sorted({TARGET_ID, *first_touch}):
-        kinds = ["tips_over", "falls_off", "rolls"] + ([] if body == TARGET_ID else ["pushed"])
-        kind = (kinds + ["none", "none"])[int(rng.integers(len(kinds) + 2))]
-        if kind != "none":
-            cause = target_cause if body == TARGET_ID else first_touch[body]
-            outcomes.append(Outcome(kind, body, 1 if kind == "falls_off" else -1, 50, cause))
-    return outcomes, names
-
-
 def test_invariants_of_random_episodes():
     rng = np.random.default_rng(2024)
     kinds: set[str] = set()
     for episode in range(300):
         outcomes, names = random_episode(rng)
         kinds |= {o.kind for o in outcomes}
+        if rng.random() < 0.5:
+            outcomes = with_evidence(outcomes, float(rng.choice([0.05, 0.5, 2.0])))
         check_invariants(outcomes, names, seed=episode, n_refs=int(rng.integers(1, 7)))
     assert kinds == {"hit", "lands_on", "knocks", "tips_over", "falls_off", "rolls", "pushed"}

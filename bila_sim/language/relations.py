@@ -1,0 +1,190 @@
+"""What a caption may say about where things are and how big they are, from the head camera's view.
+
+Every spatial word a caption uses comes from here, and each is said only when a
+person looking at the head camera's image could not disagree: both objects are
+visible (`MIN_PIXELS`), and the separation along the axis the word names is
+clear (`AXIS_MARGIN`). Positions are `bila_sim.facts.Thing.position`, the
+bounding-box centre in the head camera frame (x right, y down, z forward), so
+"left" and "behind" are the viewer's.
+
+Two uses:
+
+* *locators*: a phrase that picks one instance out of several of the same type
+  ("the apple on the left", "the nearer of the two apples", "the apple behind
+  the book"). `locators` returns only those that hold for this instance and for
+  no other instance of its type, so the reference always resolves;
+* *modifiers*: the same phrases for an object whose type is unique in the scene,
+  said because they are true (they add grounding, not disambiguation).
+
+Locator codes (used in the caption facts, see `bila_sim.language.grammar`):
+``left``, ``right``, ``near``, ``far`` (among the instances of one type);
+``behind:X``, ``front:X``, ``left_of:X``, ``right_of:X``, ``next_to:X`` (X an
+object type that appears once in the scene and is visible); ``edge`` (at the
+edge of its board); ``upper``, ``lower`` (the board of a two-board shelf).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from bila_sim.facts import Thing
+from bila_sim.world.catalog import get_object
+
+MIN_PIXELS = 150
+"""A thing the head camera shows with fewer pixels than this is too hidden to locate."""
+AXIS_MARGIN = 0.05
+"""Separation (m) along the axis a word names (x for left/right, z for behind/in front)."""
+LATERAL_LIMIT = 0.15
+"""'Behind' and 'in front of' need the two objects roughly in line: |dx| below this (m)."""
+NEXT_TO = 0.16
+"""'Next to': centres closer than this (m) on the same board, and no other object closer."""
+EDGE = 0.03
+"""'At the edge of the desk': the footprint within this (m) of the board's front or side edge."""
+EDGE_CLEAR = 0.08
+"""An edge locator picks out one instance only if every other of its type is this far (m) from the edge."""
+SIZE_RATIO = 2.0
+"""'Small' / 'big': bounding-box volume at most 1/ratio of every other object's, or ratio times it."""
+
+RELATIONAL = ("behind", "front", "left_of", "right_of", "next_to")
+
+
+def visible(t: Thing) -> bool:
+    """Whether the head camera shows enough of ``t`` to say where it is."""
+    return t.pixels >= MIN_PIXELS
+
+
+def holds(relation: str, a: Thing, b: Thing) -> bool:
+    """Whether ``a <relation> b`` is clearly true in the head camera's view."""
+    if not (visible(a) and visible(b)) or a.board < 0 or b.board < 0:
+        return False
+    dx = a.position[0] - b.position[0]
+    dz = a.position[2] - b.position[2]
+    if relation == "left_of":
+        return -dx >= AXIS_MARGIN
+    if relation == "right_of":
+        return dx >= AXIS_MARGIN
+    if relation == "behind":
+        return dz >= AXIS_MARGIN and abs(dx) < LATERAL_LIMIT and a.board == b.board
+    if relation == "front":
+        return -dz >= AXIS_MARGIN and abs(dx) < LATERAL_LIMIT and a.board == b.board
+    if relation == "next_to":
+        return a.board == b.board and float(np.hypot(dx, dz)) < NEXT_TO
+    raise ValueError(f"unknown relation {relation!r}")
+
+
+def _next_to(a: Thing, b: Thing, things: Sequence[Thing]) -> bool:
+    """'a next to b' only when b is a's nearest neighbour by a margin (else 'next to' misleads)."""
+    if not holds("next_to", a, b):
+        return False
+    d = _distance(a, b)
+    return all(_distance(a, c) > d + AXIS_MARGIN for c in things if c.id not in (a.id, b.id) and c.board >= 0)
+
+
+def _distance(a: Thing, b: Thing) -> float:
+    return float(np.hypot(a.position[0] - b.position[0], a.position[2] - b.position[2]))
+
+
+def _true_relations(a: Thing, things: Sequence[Thing]) -> list[str]:
+    """Relational codes ``rel:X`` true of ``a`` against each visible object X of a unique type."""
+    counts = _counts(things)
+    out = []
+    for b in things:
+        if b.id == a.id or b.board < 0 or counts[b.name] != 1 or b.name == a.name:
+            continue
+        for rel in RELATIONAL:
+            ok = _next_to(a, b, things) if rel == "next_to" else holds(rel, a, b)
+            if ok:
+                out.append(f"{rel}:{b.name}")
+    return out
+
+
+def _counts(things: Sequence[Thing]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for t in things:
+        out[t.name] = out.get(t.name, 0) + 1
+    return out
+
+
+def _board_code(t: Thing, boards: int) -> str | None:
+    if boards < 2 or t.board < 0:
+        return None
+    return "upper" if t.board == boards - 1 else "lower" if t.board == 0 else None
+
+
+def modifiers(a: Thing, things: Sequence[Thing], boards: int) -> list[str]:
+    """Every locator code that is true of ``a`` (an obstacle), whatever the other instances do."""
+    if a.board < 0:
+        return []
+    out = _true_relations(a, things)
+    if visible(a) and a.edge_distance < EDGE:
+        out.append("edge")
+    board = _board_code(a, boards)
+    if board is not None:
+        out.append(board)
+    return out
+
+
+def locators(a: Thing, things: Sequence[Thing], boards: int) -> list[str]:
+    """Locator codes that pick ``a`` out of the instances of its type: true of it, false of the rest."""
+    same = [t for t in things if t.name == a.name and t.id != a.id]
+    if a.board < 0 or not same or not visible(a):
+        return []
+    out = []
+    x, z = a.position[0], a.position[2]
+    if all(visible(t) and t.position[0] - x >= AXIS_MARGIN for t in same):
+        out.append("left")
+    if all(visible(t) and x - t.position[0] >= AXIS_MARGIN for t in same):
+        out.append("right")
+    if all(visible(t) and t.position[2] - z >= AXIS_MARGIN for t in same):
+        out.append("near")
+    if all(visible(t) and z - t.position[2] >= AXIS_MARGIN for t in same):
+        out.append("far")
+    for code in _true_relations(a, things):
+        rel, name = code.split(":")
+        b = next(t for t in things if t.name == name)
+        if all(_clearly_not(rel, t, b) for t in same):
+            out.append(code)
+    if a.edge_distance < EDGE and all(t.edge_distance > EDGE_CLEAR for t in same):
+        out.append("edge")
+    board = _board_code(a, boards)
+    if board is not None and all(_board_code(t, boards) != board for t in same):
+        out.append(board)
+    return out
+
+
+def _clearly_not(rel: str, t: Thing, b: Thing) -> bool:
+    """Whether ``t rel b`` is clearly false (so the relation picks out another instance, not ``t``):
+    ``t`` is visible and on the other side of ``b`` along the relation's axis."""
+    opposite = {"behind": "front", "front": "behind", "left_of": "right_of", "right_of": "left_of"}
+    if rel == "next_to":
+        return visible(t) and _distance(t, b) > NEXT_TO + AXIS_MARGIN
+    return visible(t) and _loose(opposite[rel], t, b)
+
+
+def _loose(rel: str, t: Thing, b: Thing) -> bool:
+    """``t rel b`` along its axis alone (any margin above zero), for the other instances' side."""
+    dx = t.position[0] - b.position[0]
+    dz = t.position[2] - b.position[2]
+    return {"left_of": dx < 0, "right_of": dx > 0, "behind": dz > 0, "front": dz < 0}[rel]
+
+
+def size_word(a: Thing, things: Sequence[Thing]) -> str | None:
+    """'small' or 'big' when ``a``'s bounding box is clearly the smallest or largest of the scene's
+    objects (types that differ from its own), else None."""
+    others = {t.name for t in things if t.name != a.name}
+    if not others:
+        return None
+    volume = _volume(a.name)
+    rest = [_volume(n) for n in others]
+    if volume * SIZE_RATIO <= min(rest):
+        return "small"
+    if volume >= SIZE_RATIO * max(rest):
+        return "big"
+    return None
+
+
+def _volume(name: str) -> float:
+    sx, sy, sz = get_object(name).size
+    return sx * sy * sz
