@@ -7,8 +7,14 @@ not be trusted for. `write_card` reads the manifest, the splits and every
 shard, and writes that description (plus a few example pictures) so that no
 number in it is typed by hand and none can drift from the data.
 
+It also measures how much the references say beyond the obvious (`caption_baselines`):
+on the caption test split, CIDEr-D and BLEU-4 of the grammar itself (the *oracle*: a
+fresh caption from the stored facts, another random draw), of a *fixed template* filled
+with the true target and the true obstacle, and of a *blind* sentence that sees only the
+target. A template that scores near the oracle means references that need no grounding.
+
 The card is deterministic: the same dataset gives the same bytes (no
-timestamps, every table sorted), so a card can be committed and diffed.
+timestamps, every table sorted, seeded draws), so a card can be committed and diffed.
 """
 
 from __future__ import annotations
@@ -23,12 +29,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bila_sim.data.schema import FORMAT, MANIFEST, SPLITS
-from bila_sim.data.shards import DatasetError, EpisodeRecord, ShardReader, sha256_file
-from bila_sim.data.splits import PARTS, PROPORTIONS
+from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS
+from bila_sim.data.shards import (
+    DatasetError,
+    EpisodeRecord,
+    ShardReader,
+    decode_rows,
+    sha256_file,
+    version_error,
+)
+from bila_sim.data.splits import PARTS, PIPELINES, PROPORTIONS, leaks
 from bila_sim.errors import BilaError, MissingDependencyError
-from bila_sim.facts import OUTCOME_KINDS
-from bila_sim.language import english_tokens, japanese_tokenizer_name, japanese_tokens
+from bila_sim.facts import FIRST_OBSTACLE_ID, OUTCOME_KINDS, STATES, Outcome, Thing
+from bila_sim.language import LANGS, describe, display_name, english_tokens, japanese_tokenizer_name, japanese_tokens
+from bila_sim.language.parse import primary_object
 from bila_sim.viz import colorize_depth, colorize_segmentation, label, write_png
 from bila_sim.world import catalog
 
@@ -38,6 +52,19 @@ PANEL = 112
 PANELS = "destination RGB | depth | instance segmentation | target close-up | placement (red) over RGB"
 EXAMPLE_CAPTIONS = 2
 """Reference captions shown per example episode and language."""
+RANDOM_CAPTIONS = 20
+"""Captions drawn at random per language for the card (seeded by the dataset's seed)."""
+CARD_SEED_KEY = 9_999
+"""Spawn key (with the episode index for the oracle) of the card's draws, distinct from every
+episode index and from the splits' key."""
+TEMPLATE = {"en": "The {target} being placed will hit the {obstacle} and {consequence}.",
+            "ja": "把持している{target}は{obstacle}に当たって{consequence}でしょう。"}
+"""The fixed template of the baselines, per language (display names filled in)."""
+CONSEQUENCES = {"en": {"tips_over": "tip over", "falls_off": "fall off", "rolls": "roll away",
+                       "pushed": "slide away"},
+                "ja": {"tips_over": "倒れる", "falls_off": "落ちる", "rolls": "転がる", "pushed": "ずれる"}}
+"""How the template says each consequence; the fixed template always says ``tips_over``."""
+FIXED_CONSEQUENCE = "tips_over"
 PAPER = ("T. Komatsu, M. Kambara, S. Hatanaka, H. Matsuo, T. Hirakawa, T. Yamashita, H. Fujiyoshi and "
          "K. Sugiura, *Nearest Neighbor Future Captioning: Generating Descriptions for Possible Collisions "
          "in Object Placement Tasks*, Advanced Robotics, 2024 (arXiv:2407.13186)")
@@ -55,9 +82,15 @@ class EpisodeSummary:
     destination: str
     target: str
     placement_mode: str
+    placement_surface: int
+    """The destination board the target was placed on (0 the lowest)."""
     obstacles: tuple[str, ...]
     outcomes: tuple[str, ...]
     captions: tuple[tuple[str, str], ...]
+    typed_outcomes: tuple[Outcome, ...]
+    things: tuple[Thing, ...]
+    names: dict[int, str]
+    """Catalogue name of every instance id (what outcome subjects and objects refer to)."""
 
 
 @dataclass(frozen=True)
@@ -94,10 +127,12 @@ def write_card(data_dir: Path, out: Path) -> None:
     if not out.parent.is_dir():
         raise BilaError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
     facts = load_facts(data_dir)
+    tokenizers = {"en": english_tokenizer(), "ja": japanese_tokenizer()}
+    baselines = caption_baselines(facts, tokenizers)
     files = Path(str(out.with_suffix("")) + "_files")
     pictures = write_pictures(data_dir, pick_examples(facts.episodes), files)
     links = [f"{files.name}/{p.name}" for p in pictures]
-    text = render_card(facts, links, {"en": english_tokenizer(), "ja": japanese_tokenizer()})
+    text = render_card(facts, links, tokenizers, baselines)
     out.write_text(text, encoding="utf-8")
 
 
@@ -144,33 +179,28 @@ def _read_manifest(data_dir: Path) -> dict:
                            "to rewrite it") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or "shards" not in manifest:
         raise DatasetError(f"{path} is not a bila dataset manifest; run `bila-sim generate` to make one")
+    if manifest.get("schema_version") != SCHEMA_VERSION:
+        raise version_error(data_dir, manifest.get("schema_version"))
     return manifest
-
-
-def _strings(values: Iterable) -> list[str]:
-    return [v.decode() if isinstance(v, bytes) else str(v) for v in values]
-
-
-def _per_episode(reader: ShardReader, table: str, columns: Sequence[str]) -> list[list[tuple]]:
-    """Rows of ``table`` grouped by episode, read column-wise (one read per column, not per episode)."""
-    offsets = reader.file[f"{table}/offset"][()]
-    data = [_strings(reader.file[f"{table}/{c}"][()]) for c in columns]
-    rows = list(zip(*data, strict=True))
-    return [rows[offsets[k]:offsets[k + 1]] for k in range(len(reader))]
 
 
 def _shard_episodes(reader: ShardReader) -> list[EpisodeSummary]:
     columns = {name: reader.column(name) for name in
-               ("index", "collision", "room", "destination", "target", "placement_mode")}
-    instances = _per_episode(reader, "instances", ("name", "role"))
-    outcomes = _per_episode(reader, "outcomes", ("kind",))
-    captions = _per_episode(reader, "captions", ("lang", "text"))
-    return [EpisodeSummary(reader.path.name, row, int(columns["index"][row]), bool(columns["collision"][row]),
-                          str(columns["room"][row]), str(columns["destination"][row]),
-                          str(columns["target"][row]), str(columns["placement_mode"][row]),
-                          tuple(name for name, role in instances[row] if role == "obstacle"),
-                          tuple(kind for (kind,) in outcomes[row]), tuple(captions[row]))
-            for row in range(len(reader))]
+               ("index", "collision", "room", "destination", "target", "placement_mode", "placement_surface")}
+    tables = {name: reader.episode_rows(name) for name in ("instances", "outcomes", "captions")}
+    out = []
+    for row in range(len(reader)):
+        rows = {name: per_episode[row] for name, per_episode in tables.items()}
+        inst, outcomes = rows["instances"], decode_rows("outcomes", rows)
+        out.append(EpisodeSummary(
+            reader.path.name, row, int(columns["index"][row]), bool(columns["collision"][row]),
+            str(columns["room"][row]), str(columns["destination"][row]), str(columns["target"][row]),
+            str(columns["placement_mode"][row]), int(columns["placement_surface"][row]),
+            tuple(n for n, r in zip(inst["name"], inst["role"], strict=True) if r == "obstacle"),
+            tuple(o.kind for o in outcomes),
+            tuple(zip(rows["captions"]["lang"], rows["captions"]["text"], strict=True)),
+            outcomes, decode_rows("things", rows), dict(zip(inst["id"], inst["name"], strict=True))))
+    return out
 
 
 # ---------------------------------------------------------------- tokenizers
@@ -191,6 +221,102 @@ def japanese_tokenizer() -> Tokenizer:
                          "and punctuation dropped), not words", "characters",
                          lambda text: [c for c in text if c.isalnum()])
     return Tokenizer(name, "tokens", japanese_tokens)
+
+
+# ---------------------------------------------------------------- baselines
+
+
+@dataclass(frozen=True)
+class Baselines:
+    """The baseline captions' scores on the caption test split (`caption_baselines`)."""
+
+    episodes: int
+    obstacle: str
+    """The blind caption's obstacle: the most common primary obstacle of caption/train."""
+    consequence: str
+    """The blind caption's consequence: the most common change of state of an obstacle in caption/train."""
+    scores: dict[str, dict[str, tuple[float, float]]]
+    """Language -> baseline ("oracle", "template", "blind") -> (CIDEr-D, BLEU-4), x100."""
+    examples: dict[str, dict[str, str]]
+    """Language -> baseline -> its caption for the first test episode."""
+
+
+def _scorers():
+    """pycocoevalcap's ``Cider`` (CIDEr-D) and ``Bleu`` classes, imported when a card is written."""
+    try:
+        from pycocoevalcap.bleu.bleu import Bleu
+        from pycocoevalcap.cider.cider import Cider
+    except ImportError:
+        raise MissingDependencyError("the data card's caption baselines need pycocoevalcap: "
+                                     "pip install -e '.[model]' (or pip install pycocoevalcap)") from None
+    return Cider, Bleu
+
+
+def score_captions(hypotheses: dict[int, str], references: dict[int, list[str]], tokenizer: Tokenizer
+                   ) -> tuple[float, float]:
+    """Corpus CIDEr-D and BLEU-4 (x100) of one caption per key against its references, every sentence
+    cut by ``tokenizer`` (no Java: pycocoevalcap's scorers get the tokens joined by spaces)."""
+    cider, bleu = _scorers()
+    cut = lambda text: " ".join(tokenizer.split(text))  # noqa: E731
+    gts = {k: [cut(r) for r in refs] for k, refs in references.items()}
+    res = {k: [cut(hypotheses[k])] for k in references}
+    cider_score, _ = cider().compute_score(gts, res)
+    bleu_scores, _ = bleu(4).compute_score(gts, res, verbose=0)
+    return 100 * float(cider_score), 100 * float(bleu_scores[3])
+
+
+def template_caption(lang: str, target: str, obstacle: str, consequence: str = FIXED_CONSEQUENCE) -> str:
+    """`TEMPLATE` in ``lang`` filled with display names and the phrase for ``consequence``."""
+    return TEMPLATE[lang].format(target=display_name(target, lang), obstacle=display_name(obstacle, lang),
+                                 consequence=CONSEQUENCES[lang][consequence])
+
+
+def oracle_captions(episode: EpisodeSummary, seed: int) -> dict[str, str]:
+    """A fresh caption per language from the episode's stored facts (`describe`, one reference each),
+    drawn from ``SeedSequence(seed, spawn_key=(CARD_SEED_KEY, index))``, not the generator's draw."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CARD_SEED_KEY, episode.index)))
+    captions = describe(list(episode.typed_outcomes), episode.things, episode.destination,
+                        episode.placement_surface, rng, n_refs=1)
+    return {lang: next(c.text for c in captions if c.lang == lang) for lang in LANGS}
+
+
+def _obstacle_states(episode: EpisodeSummary) -> set[str]:
+    return {o.kind for o in episode.typed_outcomes if o.kind in STATES and o.subject >= FIRST_OBSTACLE_ID}
+
+
+def caption_baselines(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> Baselines:
+    """CIDEr-D and BLEU-4 of three captions per caption/test episode against its stored references:
+
+    * ``oracle``: `oracle_captions` (the grammar's own ceiling: how alike two true captions are);
+    * ``template``: `TEMPLATE` with the true target and the true primary obstacle
+      (`bila_sim.language.parse.primary_object`) and the fixed consequence "tip over";
+    * ``blind``: `TEMPLATE` with the true target, the most common primary obstacle of
+      caption/train and the most common change of state of an obstacle there (counted
+      once per episode; "tip over" when there is none).
+    """
+    by_index = {e.index: e for e in facts.episodes}
+    train = [by_index[i] for i in facts.splits["caption"]["train"]]
+    test = [by_index[i] for i in facts.splits["caption"]["test"]]
+    primaries = Counter(p for e in train if (p := primary_object(list(e.typed_outcomes), e.names)))
+    obstacle = _by_count(primaries)[0][0] if primaries else ""
+    states = Counter(k for e in train for k in _obstacle_states(e))
+    consequence = _by_count(states)[0][0] if states else FIXED_CONSEQUENCE
+    scores: dict[str, dict[str, tuple[float, float]]] = {}
+    examples: dict[str, dict[str, str]] = {}
+    if not test or not obstacle:
+        return Baselines(len(test), obstacle, consequence, scores, examples)
+    oracle = {e.index: oracle_captions(e, facts.manifest["seed"]) for e in test}
+    for lang in LANGS:
+        references = {e.index: [t for lg, t in e.captions if lg == lang] for e in test}
+        made = {
+            "oracle": {k: captions[lang] for k, captions in oracle.items()},
+            "template": {e.index: template_caption(lang, e.target, primary_object(list(e.typed_outcomes), e.names)
+                                                   or obstacle) for e in test},
+            "blind": {e.index: template_caption(lang, e.target, obstacle, consequence) for e in test}}
+        tokenizer = tokenizers.get(lang) or english_tokenizer()
+        scores[lang] = {name: score_captions(captions, references, tokenizer) for name, captions in made.items()}
+        examples[lang] = {name: captions[test[0].index] for name, captions in made.items()}
+    return Baselines(len(test), obstacle, consequence, scores, examples)
 
 
 # ---------------------------------------------------------------- pictures
@@ -266,11 +392,12 @@ def _text_width(text: str) -> int:
 # ---------------------------------------------------------------- the Markdown
 
 
-def render_card(facts: DatasetFacts, pictures: Sequence[str], tokenizers: dict[str, Tokenizer]) -> str:
+def render_card(facts: DatasetFacts, pictures: Sequence[str], tokenizers: dict[str, Tokenizer],
+                baselines: Baselines) -> str:
     """The whole card as Markdown text."""
     sections = [_title(facts), _purpose(), _generation(facts), _sizes(facts), _distributions(facts),
-                _language(facts, tokenizers), _examples(facts), _pictures(pictures), _limitations(facts),
-                _license(), _checksum(facts)]
+                _outcomes(facts), _language(facts, tokenizers), _baselines(baselines), _examples(facts),
+                _random_captions(facts), _pictures(pictures), _limitations(facts), _license(), _checksum(facts)]
     return "\n".join(line for section in sections for line in [*section, ""]).rstrip("\n") + "\n"
 
 
@@ -365,16 +492,32 @@ def _sizes(facts: DatasetFacts) -> list[str]:
 
 def _split_table(facts: DatasetFacts) -> list[str]:
     d = facts.manifest["config"]["dataset"]
-    about = {"caption": "colliding episodes only, stratified by (room, destination)",
+    held = ", ".join(f"`{o}`" for o in d["unseen_obstacles"])
+    about = {"caption": "colliding episodes only (the paper's), stratified by (room, destination); in `cam`",
              "cam": "every episode, stratified by (room, destination, collision)",
-             "unseen_room": f"colliding episodes; room `{d['unseen_room']}` is the whole test set",
-             "unseen_objects": "colliding episodes; test scenes hold one of "
-                               + ", ".join(f"`{o}`" for o in d["unseen_obstacles"]) + ", no other scene does"}
+             "caption_mixed": "safe and colliding episodes up to the last `caption` one, each in its `cam` part",
+             "unseen_room": f"colliding episodes; room `{d['unseen_room']}` is the whole test set; "
+                            "in `cam_unseen_room`",
+             "cam_unseen_room": f"every episode; room `{d['unseen_room']}` is the whole test set",
+             "unseen_objects": f"colliding episodes; test scenes hold one of {held}, no other scene does; "
+                               "in `cam_unseen_objects`",
+             "cam_unseen_objects": f"every episode; test scenes hold one of {held}, no other scene does"}
     rows = [(f"`{name}`", *(len(parts.get(p, [])) for p in PARTS), sum(len(v) for v in parts.values()),
              about.get(name, ""))
             for name, parts in sorted(facts.splits.items())]
+    nesting = [(f"`{caption}`", f"`{cam}`",
+                len((set(facts.splits[caption]["val"]) | set(facts.splits[caption]["test"]))
+                    & set(facts.splits[cam]["train"])))
+               for caption, cam in PIPELINES.items()]
+    leaked = leaks(facts.splits)
     return [f"Splits (`{SPLITS}`; proportions {' : '.join(map(str, PROPORTIONS))} as in the paper, exact "
-            "totals by largest remainder):", "", *_table(("split", *PARTS, "total", "what"), rows)]
+            "totals by largest remainder):", "", *_table(("split", *PARTS, "total", "what"), rows), "",
+            "Each captioning split is nested in the CAM split whose model feeds it (`bila_sim.data.splits."
+            "PIPELINES`): its train, val and test parts lie in that split's train, val and test parts, so no "
+            "captioner is evaluated on an episode its CAM was trained on:", "",
+            *_table(("captioning split", "CAM split", "its val and test episodes in the CAM's train part"),
+                    nesting), "",
+            "Nesting: " + ("every part inside its CAM part." if not leaked else "; ".join(leaked) + ".")]
 
 
 def _by_count(counts: Counter) -> list[tuple[str, int]]:
@@ -399,16 +542,44 @@ def _distributions(facts: DatasetFacts) -> list[str]:
               *_table(("obstacle", "Japanese", "instances", "scenes"),
                       [(f"`{name}`{' *' if name in held else ''}", ja.get(name, ""), count, scenes[name])
                        for name, count in _by_count(placed)]), ""]
-    return [*lines, *_outcome_table(eps), "", *_histograms(eps)]
+    return [*lines, *_histograms(eps)]
 
 
-def _outcome_table(eps: Sequence[EpisodeSummary]) -> list[str]:
+def _outcomes(facts: DatasetFacts) -> list[str]:
+    eps = facts.episodes
     kinds = Counter(k for e in eps for k in e.outcomes)
     episodes = Counter(k for e in eps for k in set(e.outcomes))
     order = [*OUTCOME_KINDS, *sorted(set(kinds) - set(OUTCOME_KINDS))]
-    return ["Outcome kinds (`outcomes` table, `bila_sim.facts`):", "",
-            *_table(("kind", "outcomes", "episodes with it"),
-                    [(f"`{k}`", kinds[k], episodes[k]) for k in order])]
+    sets = Counter(", ".join(f"`{k}`" for k in order if k in e.outcomes) or "none" for e in eps)
+    evidenced = sum(o.evidenced for e in eps for o in e.typed_outcomes)
+    caused = sum(o.cause >= 0 for e in eps for o in e.typed_outcomes)
+    return ["## Outcomes", "",
+            "Outcome kinds (`outcomes` table, `bila_sim.facts`) and their base rates (share of episodes with "
+            "the kind at least once):", "",
+            *_table(("kind", "outcomes", "episodes with it", "base rate"),
+                    [(f"`{k}`", kinds[k], episodes[k], _share(episodes[k], len(eps))) for k in order]), "",
+            f"Of {caused} outcomes with a recorded cause, {evidenced} ({_share(evidenced, caused)}) have the "
+            "contact that shows it stored (`evidence`, with its impulse): only those are said with a causal "
+            "word (\"so\", ので).", "",
+            "Outcome sets (the set of kinds that happened in an episode; base rate = share of episodes):", "",
+            *_table(("outcome set", "episodes", "base rate"),
+                    [(name, n, _share(n, len(eps))) for name, n in _by_count(sets)]), "",
+            *_shape_table(eps)]
+
+
+SUBJECT_SHAPES = {o.name: o.shape for o in catalog.OBJECTS}
+"""Catalogue shape of every object (`bila_sim.world.catalog.SHAPES`); hand and forearm have none."""
+
+
+def _shape_table(eps: Sequence[EpisodeSummary]) -> list[str]:
+    counts: Counter = Counter()
+    for e in eps:
+        for o in e.typed_outcomes:
+            counts[SUBJECT_SHAPES.get(e.names.get(o.subject, ""), "(hand, forearm)"), o.kind] += 1
+    shapes = [*catalog.SHAPES, *sorted({s for s, _ in counts} - set(catalog.SHAPES))]
+    return ["Outcomes per shape of their subject (catalogue `shape`; the hand and forearm have none):", "",
+            *_table(("shape", *(f"`{k}`" for k in OUTCOME_KINDS)),
+                    [(shape, *(counts[shape, k] for k in OUTCOME_KINDS)) for shape in shapes])]
 
 
 def _histograms(eps: Sequence[EpisodeSummary]) -> list[str]:
@@ -451,6 +622,47 @@ def _language(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> list[str
             "references per episode; sentence length and vocabulary are counted in the unit named:", "",
             *_table(("language", "captions", "distinct sentences", "vocabulary", "unit", "mean length",
                      "median length", "max length", "tokenizer"), rows)]
+
+
+def _baselines(b: Baselines) -> list[str]:
+    lines = ["## Caption baselines", "",
+             f"CIDEr-D and BLEU-4 (x100, pycocoevalcap's `Cider` and `Bleu`, sentences cut by the tokenizers "
+             f"above) on the {b.episodes} episodes of `caption/test`, against their stored references:", "",
+             "- *oracle*: a fresh caption from the episode's stored facts (`describe` with another random draw, "
+             "its first caption per language): how alike two true captions are;",
+             "- *fixed template*: \"" + TEMPLATE["en"].format(target="{target}", obstacle="{obstacle}",
+                                                               consequence=CONSEQUENCES["en"][FIXED_CONSEQUENCE])
+             + "\" / \"" + TEMPLATE["ja"].format(target="{target}", obstacle="{obstacle}",
+                                                consequence=CONSEQUENCES["ja"][FIXED_CONSEQUENCE])
+             + "\" with the true target and the true primary obstacle (the one every caption names);",
+             f"- *blind*: that template with the true target, the most common primary obstacle of `caption/train` "
+             f"(`{b.obstacle}`) and its most common change of state of an obstacle (`{b.consequence}`).", ""]
+    if not b.scores:
+        return [*lines, "No scores: the caption test split is empty (or caption/train names no obstacle)."]
+    rows = []
+    for lang, scores in b.scores.items():
+        oracle = scores["oracle"][0]
+        for name in ("oracle", "template", "blind"):
+            cider, bleu = scores[name]
+            rows.append((lang, name, f"{cider:.1f}", f"{bleu:.1f}", _share(cider, oracle) if oracle else "n/a"))
+    lines += [*_table(("language", "baseline", "CIDEr-D", "BLEU-4", "CIDEr-D / oracle"), rows), "",
+              "The three captions of the first test episode:", ""]
+    for lang, examples in b.examples.items():
+        lines += [f"- {lang} {name}: {text}" for name, text in examples.items()]
+    return lines
+
+
+def _random_captions(facts: DatasetFacts) -> list[str]:
+    rng = np.random.default_rng(np.random.SeedSequence(facts.manifest["seed"], spawn_key=(CARD_SEED_KEY,)))
+    lines = ["## Random captions", "",
+             f"{RANDOM_CAPTIONS} captions per language drawn at random (seeded by the dataset's seed) from every "
+             "episode's references:", ""]
+    for lang in LANGS:
+        pool = [(e.index, text) for e in facts.episodes for lg, text in e.captions if lg == lang]
+        chosen = sorted(rng.choice(len(pool), min(RANDOM_CAPTIONS, len(pool)), replace=False).tolist())
+        lines += [f"{lang}:", "", *(f"{n}. (episode {pool[k][0]}) {pool[k][1]}" for n, k in enumerate(chosen, 1)),
+                  ""]
+    return lines[:-1]
 
 
 def _examples(facts: DatasetFacts) -> list[str]:

@@ -12,9 +12,11 @@ the configurations, so both of these open it::
 Columns: the images as ``Image`` features (PNG: rgb, target_rgb, segmentation,
 placement_map, attention x255; depth_mm and target_depth_mm as 16-bit PNG in
 millimetres, 0 where nothing was hit), the scalars and strings of the schema, the cameras
-as 3x3 / 4x4 arrays, the captions (all, and per language), and the outcome, instance and
-event lists with the field names of `bila_sim.Outcome`, `InstanceRecord` and
-`ContactEvent`. ``model_xml`` and ``initial_qpos`` (for replays) stay in the bila folder.
+as 3x3 / 4x4 arrays, the captions (all, with their ``stated`` outcomes and canonical
+``facts``, and per language), and the outcome, instance and event lists with the field
+names of `bila_sim.Outcome`, `InstanceRecord` and `ContactEvent` (schema 2: evidence and
+impulses, each object's head-camera position, board and edge distance). ``model_xml`` and
+``initial_qpos`` (for replays) stay in the bila folder.
 ``datasets`` is imported only here, when an export runs (an optional dependency).
 
 ``lerobot`` is not offered: no release of the ``lerobot`` package installs beside bila's
@@ -113,13 +115,18 @@ def hf_features():
         "target_intrinsics": ds.Array2D((3, 3), "float32"), "target_extrinsics": ds.Array2D((4, 4), "float32"),
         "steps": value("int32"), "release_step": value("int32"), "first_hit_step": value("int32"),
         "captions_en": seq(value("string")), "captions_ja": seq(value("string")),
-        "captions": seq({"lang": value("string"), "text": value("string"), "stated": seq(value("int16"))}),
+        "captions": seq({"lang": value("string"), "text": value("string"), "stated": seq(value("int16")),
+                         "facts": seq(value("string"))}),
         "outcomes": seq({"kind": value("string"), "subject": value("int16"), "object": value("int16"),
-                         "step": value("int32"), "cause": value("int16")}),
+                         "step": value("int32"), "cause": value("int16"), "evidence": value("int16"),
+                         "impulse": value("float32")}),
         "instances": seq({"id": value("uint8"), "name": value("string"), "role": value("string"),
-                          "box": seq(value("float32"), length=4), "pixels": value("int32")}),
+                          "box": seq(value("float32"), length=4), "pixels": value("int32"),
+                          "position": seq(value("float32"), length=3), "board": value("int8"),
+                          "edge_distance": value("float32")}),
         "events": seq({"a": value("uint8"), "b": value("uint8"), "onset": value("int32"), "offset": value("int32"),
-                       "peak_force": value("float32"), "location": seq(value("float32"), length=3)}),
+                       "peak_force": value("float32"), "location": seq(value("float32"), length=3),
+                       "impulse": value("float32")}),
     })
 
 
@@ -151,13 +158,15 @@ def hf_row(reader: ShardReader, row: int) -> dict[str, object]:
         "target_intrinsics": r.target_intrinsics, "target_extrinsics": r.target_extrinsics,
         "steps": r.steps, "release_step": r.release_step, "first_hit_step": r.first_hit_step,
         "captions_en": r.texts("en"), "captions_ja": r.texts("ja"),
-        "captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated)} for c in r.captions],
-        "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step, "cause": o.cause}
-                     for o in r.outcomes],
+        "captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated), "facts": list(c.facts)}
+                     for c in r.captions],
+        "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step, "cause": o.cause,
+                      "evidence": o.evidence, "impulse": o.impulse} for o in r.outcomes],
         "instances": [{"id": i.id, "name": i.name, "role": i.role, "box": list(i.box) if i.box else None,
-                       "pixels": i.pixels} for i in r.instances],
+                       "pixels": i.pixels, "position": list(i.position) if i.position else None,
+                       "board": i.board, "edge_distance": i.edge_distance} for i in r.instances],
         "events": [{"a": e.a, "b": e.b, "onset": e.onset, "offset": e.offset, "peak_force": e.peak_force,
-                    "location": list(e.location)} for e in r.events],
+                    "location": list(e.location), "impulse": e.impulse} for e in r.events],
     })
     return out
 

@@ -56,7 +56,7 @@ from tqdm import tqdm
 from bila_sim.config import GeneratorConfig
 from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS, depth_to_mm
 from bila_sim.data.shards import DatasetError, EncodedEpisode, ShardReader, sha256_file, write_shard
-from bila_sim.data.splits import EpisodeInfo, make_splits
+from bila_sim.data.splits import PIPELINES, EpisodeInfo, make_splits
 from bila_sim.episode.run import Episode, EpisodeRejected, run_episode
 from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.world import render
@@ -72,13 +72,19 @@ def encode_episode(episode: Episode) -> EncodedEpisode:
     obs, scene, plan = episode.observation, episode.scene, episode.plan
     boxes = episode.boxes
     pixels = np.bincount(obs.segmentation.ravel(), minlength=256)
-    instances = {"id": [], "name": [], "role": [], "box": [], "pixels": []}
+    things = {t.id: t for t in episode.things}
+    instances = {"id": [], "name": [], "role": [], "box": [], "pixels": [], "position": [], "board": [],
+                 "edge_distance": []}
     for inst in scene.instances:
+        thing = things.get(inst.id)  # the target and the obstacles; NaN / -1 / inf for the others
         instances["id"].append(inst.id)
         instances["name"].append(inst.name)
         instances["role"].append(inst.role)
         instances["box"].append(list(boxes.get(inst.id, (np.nan,) * 4)))
         instances["pixels"].append(int(pixels[inst.id]))
+        instances["position"].append(list(thing.position) if thing else [np.nan] * 3)
+        instances["board"].append(thing.board if thing else -1)
+        instances["edge_distance"].append(thing.edge_distance if thing else np.inf)
     encoded = EncodedEpisode(
         images={"rgb": obs.rgb, "depth": depth_to_mm(obs.depth), "segmentation": obs.segmentation,
                 "target_rgb": obs.target_rgb, "target_depth": depth_to_mm(obs.target_depth),
@@ -103,14 +109,18 @@ def encode_episode(episode: Episode) -> EncodedEpisode:
                            "onset": [e.onset for e in episode.events],
                            "offset_step": [e.offset for e in episode.events],
                            "peak_force": [e.peak_force for e in episode.events],
-                           "location": [list(e.location) for e in episode.events]},
+                           "location": [list(e.location) for e in episode.events],
+                           "impulse": [e.impulse for e in episode.events]},
                 "outcomes": {"kind": [o.kind for o in episode.outcomes],
                              "subject": [o.subject for o in episode.outcomes],
                              "object": [o.object for o in episode.outcomes],
                              "step": [o.step for o in episode.outcomes],
-                             "cause": [o.cause for o in episode.outcomes]},
+                             "cause": [o.cause for o in episode.outcomes],
+                             "evidence": [o.evidence for o in episode.outcomes],
+                             "impulse": [o.impulse for o in episode.outcomes]},
                 "captions": {"lang": [c.lang for c in episode.captions], "text": [c.text for c in episode.captions],
-                             "stated": [tuple(c.stated) for c in episode.captions]}})
+                             "stated": [tuple(c.stated) for c in episode.captions],
+                             "facts": [tuple(c.facts) for c in episode.captions]}})
     encoded.strings["sha256"] = encoded.digest()
     return encoded
 
@@ -453,6 +463,7 @@ def write_index(out: Path, seed: int, config: GeneratorConfig) -> dict[str, dict
                 "episodes": sum(s["episodes"] for s in shards),
                 "collisions": sum(s["collisions"] for s in shards),
                 "splits": {k: {p: len(v) for p, v in parts.items()} for k, parts in splits.items()},
+                "pipelines": PIPELINES,
                 "splits_sha256": sha256_file(out / SPLITS)}
     _write_json(out / MANIFEST, manifest)
     return splits

@@ -42,9 +42,11 @@ STRING_FIELDS = ("room", "destination", "target", "placement_mode", "model_xml")
 ARRAY_FIELDS = tuple(FIXED)
 """placement (x, y, z, yaw), placement_pixel (u, v), head/target intrinsics (3, 3) and
 extrinsics (4, 4): fixed-shape arrays."""
-VARIABLE_FIELDS = ("initial_qpos", "instances", "events", "outcomes", "captions", "captions_en", "captions_ja")
-"""Fields whose length varies by episode: `InstanceRecord`, `ContactEvent`, `Outcome` and
-`Caption` tuples, the caption texts of one language, the settled state."""
+VARIABLE_FIELDS = ("initial_qpos", "instances", "things", "events", "outcomes", "captions", "captions_en",
+                   "captions_ja")
+"""Fields whose length varies by episode: `InstanceRecord`, `Thing` (target and obstacles),
+`ContactEvent`, `Outcome` and `Caption` tuples, the caption texts of one language, the
+settled state."""
 FIELDS = (*IMAGE_FIELDS, *SCALAR_FIELDS, *STRING_FIELDS, *ARRAY_FIELDS, *VARIABLE_FIELDS)
 """Every field an `EpisodeDataset` can return, by the `EpisodeRecord` attribute it matches."""
 DEFAULT_FIELDS = ("index", "rgb", "depth", "segmentation", "target_rgb", "collision", "captions_en")

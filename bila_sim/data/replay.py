@@ -2,8 +2,10 @@
 
 A replay rebuilds the scene from the dataset's seed and the episode index,
 checks that it is the stored model (XML) and the stored settled state, then
-executes the stored plan and compares the events and outcomes with the stored
-ones. Agreement means the episode is reproducible from what the shard holds.
+executes the stored plan and compares the events (pairs, steps, impulses) and
+outcomes (kinds, instances, steps, causes and their evidence) with the stored
+ones, at the precision the shard stores (float32). Agreement means the episode
+is reproducible from what the shard holds.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from bila_sim.data.generate import episode_rng
 from bila_sim.data.shards import DatasetDir, EpisodeRecord
 from bila_sim.episode.policy import Plan
 from bila_sim.episode.run import ActionResult, act
+from bila_sim.facts import ContactEvent, Outcome
 from bila_sim.world.scene import HEAD_CAMERA, Scene, sample_scene
 
 
@@ -83,11 +86,19 @@ def replay(data_dir: str | Path, index: int, observer: Callable[[Scene, int], No
         result: ActionResult = act(scene, stored_plan(episode), config.motion, watch)
     finally:
         scene.close()
-    stored_events = [(e.a, e.b, e.onset, e.offset) for e in episode.events]
-    stored_outcomes = [(o.kind, o.subject, o.object, o.cause) for o in episode.outcomes]
-    return ReplayReport(index, model_matches, state_matches, stored_events,
-                        [(e.a, e.b, e.onset, e.offset) for e in result.events], stored_outcomes,
-                        [(o.kind, o.subject, o.object, o.cause) for o in result.outcomes])
+    return ReplayReport(index, model_matches, state_matches, _events(episode.events), _events(result.events),
+                        _outcomes(episode.outcomes), _outcomes(result.outcomes))
+
+
+def _events(events: Iterable[ContactEvent]) -> list[tuple]:
+    """What is compared of contact events: the pair, the steps and the impulse as stored (float32)."""
+    return [(e.a, e.b, e.onset, e.offset, float(np.float32(e.impulse))) for e in events]
+
+
+def _outcomes(outcomes: Iterable[Outcome]) -> list[tuple]:
+    """What is compared of outcomes: kind, instances, step, cause, evidence and its impulse (float32)."""
+    return [(o.kind, o.subject, o.object, o.step, o.cause, o.evidence, float(np.float32(o.impulse)))
+            for o in outcomes]
 
 
 def replay_frames(data_dir: str | Path, index: int, steps: Iterable[int]) -> tuple[ReplayReport, dict[int, np.ndarray]]:

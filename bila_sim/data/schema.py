@@ -7,13 +7,20 @@ outcomes, captions) are flat with per-episode ``offset`` arrays, so episode
 ``k``'s rows are ``offset[k]:offset[k + 1]``. docs/schema.md documents every
 dataset and attribute. Readers and writers (`bila_sim.data.shards`) take every
 name and dtype from here.
+
+Version 2 added the evidence of causes (event and outcome ``impulse``, outcome
+``evidence``), each caption's canonical ``facts`` and the head-camera geometry of
+every object (instance ``position``, ``board``, ``edge_distance``), so that a stored
+episode can be captioned again; readers refuse version 1 (`bila_sim.data.shards`).
 """
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 FORMAT = "bila-episodes"
 DEPTH_SCALE = 1000.0
 """Depth is stored as uint16 millimetres; 0 means no surface within 65.535 m."""
@@ -38,17 +45,32 @@ FIXED = {
 }
 TABLES = {
     "instances": {"id": "uint8", "name": "str", "role": "str", "box": ("float32", (4,)),
-                  "pixels": "int32"},
+                  "pixels": "int32", "position": ("float32", (3,)), "board": "int8",
+                  "edge_distance": "float32"},
     "events": {"a": "uint8", "b": "uint8", "onset": "int32", "offset_step": "int32",
-               "peak_force": "float32", "location": ("float32", (3,))},
+               "peak_force": "float32", "location": ("float32", (3,)), "impulse": "float32"},
     "outcomes": {"kind": "str", "subject": "int16", "object": "int16", "step": "int32",
-                 "cause": "int16"},
-    "captions": {"lang": "str", "text": "str", "stated": "vlen_int16"},
+                 "cause": "int16", "evidence": "int16", "impulse": "float32"},
+    "captions": {"lang": "str", "text": "str", "stated": "vlen_int16", "facts": "str_list"},
 }
-"""Flat tables: column name -> dtype (or (dtype, row shape)); plus an ``offset`` column."""
+"""Flat tables: column name -> dtype (or (dtype, row shape)); plus an ``offset`` column.
+
+``str_list`` is a tuple of strings stored as one UTF-8 string per row, the JSON array of
+them (`encode_str_list`): h5py reads and writes variable-length strings natively, and
+JSON keeps any character a fact may hold."""
 
 MANIFEST = "manifest.json"
 SPLITS = "splits.json"
+
+
+def encode_str_list(values) -> str:
+    """A ``str_list`` cell as stored: the JSON array of the strings (non-ASCII kept as is)."""
+    return json.dumps(list(values), ensure_ascii=False)
+
+
+def decode_str_list(stored: str) -> tuple[str, ...]:
+    """A stored ``str_list`` cell back as the tuple of strings."""
+    return tuple(json.loads(stored))
 
 
 def depth_to_mm(depth: np.ndarray) -> np.ndarray:

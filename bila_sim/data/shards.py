@@ -5,7 +5,8 @@ file that exists is whole. Each episode carries a sha256 over its arrays, so a
 damaged file can be traced to the episode at fault. `ShardReader.record` and
 `DatasetDir.record` return an `EpisodeRecord`: the one decoding of a stored
 episode (depth in metres, outcome and event lists, instances, captions) that
-every reader uses.
+every reader uses. A file or folder of another schema version is refused with one
+line that says to regenerate it (`version_error`).
 """
 
 from __future__ import annotations
@@ -32,10 +33,12 @@ from bila_sim.data.schema import (
     SPLITS,
     STRINGS,
     TABLES,
+    decode_str_list,
     depth_from_mm,
+    encode_str_list,
 )
 from bila_sim.errors import BilaError
-from bila_sim.facts import ContactEvent, Outcome
+from bila_sim.facts import ContactEvent, Outcome, Thing
 from bila_sim.language import Caption
 
 _STR = h5py.string_dtype("utf-8")
@@ -47,12 +50,13 @@ class DatasetError(BilaError):
     """A shard, manifest or split file that is missing, damaged or inconsistent."""
 
 
-def _dtype(spec):
-    if spec == "str":
-        return _STR
-    if spec == "vlen_int16":
-        return _VLEN16
-    return np.dtype(spec)
+def version_error(where: Path, version: object) -> DatasetError:
+    """The one-line refusal of a dataset folder (or a shard in it) of another schema version."""
+    folder = where if where.is_dir() else where.parent
+    what = "" if where.is_dir() else f" ({where.name})"
+    return DatasetError(f"{folder}{what} was written with schema version {version}; this bila_sim reads version "
+                        f"{SCHEMA_VERSION}: delete it and regenerate it with `make dataset` (the default preset) "
+                        f"or `bila-sim generate --out {folder} ...`")
 
 
 @dataclass
@@ -90,6 +94,8 @@ class EncodedEpisode:
                 dtype = spec if isinstance(spec, str) else spec[0]
                 if dtype == "str":
                     data = "\0".join(values).encode()
+                elif dtype == "str_list":
+                    data = "\0".join(encode_str_list(v) for v in values).encode()
                 elif dtype == "vlen_int16":
                     data = b"|".join(np.asarray(v, np.int16).tobytes() for v in values)
                 else:
@@ -149,6 +155,8 @@ def _write_table(group: h5py.Group, columns: dict, per_episode: list[dict[str, l
                 ds[i] = np.asarray(v, np.int16)
         elif dtype == "str":
             group.create_dataset(name, data=values, dtype=_STR, track_times=False)
+        elif dtype == "str_list":
+            group.create_dataset(name, data=[encode_str_list(v) for v in values], dtype=_STR, track_times=False)
         else:
             data = np.array(values, dtype).reshape(len(values), *shape)
             group.create_dataset(name, data=data, track_times=False)
@@ -164,6 +172,13 @@ class InstanceRecord:
     box: tuple[float, float, float, float] | None
     """Pixel box (x1, y1, x2, y2; x2, y2 exclusive) in the head camera; None when not visible."""
     pixels: int
+    position: tuple[float, float, float] | None
+    """Bounding-box centre in the head camera frame (m; x right, y down, z forward) of the target
+    and the obstacles (`bila_sim.facts.Thing`); None for the destination, hand and forearm."""
+    board: int
+    """Destination board an obstacle stands on (0 the lowest); -1 for every other instance."""
+    edge_distance: float
+    """Metres from an obstacle's footprint to its board's front or side edge; inf for the others."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,7 +188,10 @@ class EpisodeRecord:
     Images are as stored except depth, which is in metres (float32, inf where
     nothing was hit) like a live `bila_sim.Observation`; the policy's attention
     is in [0, 1]. Tables become `InstanceRecord`, `ContactEvent`, `Outcome` and
-    `Caption` lists.
+    `Caption` lists; ``things`` are the target's and the obstacles' `Thing`
+    geometry (from the instances table), what the grammar describes a scene by, so
+    a stored episode can be captioned again:
+    ``describe(record.outcomes, record.things, record.destination, record.placement_surface, rng)``.
     """
 
     index: int
@@ -203,6 +221,8 @@ class EpisodeRecord:
     release_step: int
     first_hit_step: int
     instances: tuple[InstanceRecord, ...]
+    things: tuple[Thing, ...]
+    """Target and obstacles, in instance-id order."""
     events: tuple[ContactEvent, ...]
     outcomes: tuple[Outcome, ...]
     captions: tuple[Caption, ...]
@@ -223,32 +243,71 @@ class EpisodeRecord:
         return [c.text for c in self.captions if c.lang == lang]
 
 
+THING_ROLES = ("target", "obstacle")
+"""Roles of the instances that are `Thing` s (what captions describe)."""
+
+
+def _finite(values) -> tuple[float, ...] | None:
+    return tuple(float(x) for x in values) if np.all(np.isfinite(values)) else None
+
+
 def _instances(inst: dict[str, list]) -> tuple[InstanceRecord, ...]:
     return tuple(
-        InstanceRecord(int(i), n, r, tuple(float(x) for x in b) if np.all(np.isfinite(b)) else None, int(px))
-        for i, n, r, b, px in zip(inst["id"], inst["name"], inst["role"], inst["box"], inst["pixels"], strict=True))
+        InstanceRecord(int(i), n, r, _finite(b), int(px), _finite(pos), int(board), float(edge))
+        for i, n, r, b, px, pos, board, edge in zip(inst["id"], inst["name"], inst["role"], inst["box"],
+                                                    inst["pixels"], inst["position"], inst["board"],
+                                                    inst["edge_distance"], strict=True))
+
+
+def _things(inst: dict[str, list]) -> tuple[Thing, ...]:
+    """The `Thing` of every target and obstacle instance (float32 as stored, widened)."""
+    return tuple(Thing(i.id, i.name, i.position, i.board, i.edge_distance, i.pixels)
+                 for i in _instances(inst) if i.role in THING_ROLES)
 
 
 def _outcomes(oc: dict[str, list]) -> tuple[Outcome, ...]:
-    return tuple(Outcome(k, int(s), int(o), int(st), int(c))
-                 for k, s, o, st, c in zip(oc["kind"], oc["subject"], oc["object"], oc["step"], oc["cause"],
-                                           strict=True))
+    return tuple(Outcome(k, int(s), int(o), int(st), int(c), int(ev), float(imp))
+                 for k, s, o, st, c, ev, imp in zip(oc["kind"], oc["subject"], oc["object"], oc["step"], oc["cause"],
+                                                    oc["evidence"], oc["impulse"], strict=True))
 
 
 def _events(ev: dict[str, list]) -> tuple[ContactEvent, ...]:
-    return tuple(ContactEvent(int(a), int(b), int(on), int(off), float(f), tuple(float(x) for x in loc))
-                 for a, b, on, off, f, loc in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
-                                                  ev["peak_force"], ev["location"], strict=True))
+    return tuple(ContactEvent(int(a), int(b), int(on), int(off), float(f), tuple(float(x) for x in loc), float(imp))
+                 for a, b, on, off, f, loc, imp in zip(ev["a"], ev["b"], ev["onset"], ev["offset_step"],
+                                                       ev["peak_force"], ev["location"], ev["impulse"], strict=True))
 
 
 def _captions(caps: dict[str, list]) -> tuple[Caption, ...]:
-    return tuple(Caption(lg, text, tuple(stated))
-                 for lg, text, stated in zip(caps["lang"], caps["text"], caps["stated"], strict=True))
+    return tuple(Caption(lg, text, tuple(stated), tuple(facts))
+                 for lg, text, stated, facts in zip(caps["lang"], caps["text"], caps["stated"], caps["facts"],
+                                                    strict=True))
+
+
+def _column(values: np.ndarray, spec) -> list:
+    """A table column as read from HDF5, decoded to Python values (`ShardReader.table`)."""
+    if spec == "str":
+        return [v.decode() if isinstance(v, bytes) else v for v in values]
+    if spec == "vlen_int16":
+        return [tuple(int(x) for x in v) for v in values]
+    if spec == "str_list":
+        return [decode_str_list(v.decode() if isinstance(v, bytes) else v) for v in values]
+    return values.tolist()
 
 
 RECORD_FIELDS = tuple(f.name for f in dataclasses.fields(EpisodeRecord))
 """The fields of an `EpisodeRecord`, each readable alone with `ShardReader.read`."""
 _TABLE_DECODERS = {"instances": _instances, "outcomes": _outcomes, "events": _events, "captions": _captions}
+_DERIVED = {"things": ("instances", _things)}
+"""Record fields decoded from another field's table."""
+
+
+def decode_rows(name: str, tables: dict[str, dict[str, list]]) -> Any:
+    """Record field ``name`` (a table's, or ``things``) decoded from one episode's rows of the tables, as
+    `ShardReader.table` or `ShardReader.episode_rows` give them (keyed by table name)."""
+    if name in _DERIVED:
+        table, decode = _DERIVED[name]
+        return decode(tables[table])
+    return _TABLE_DECODERS[name](tables[name])
 
 
 class ShardReader:
@@ -271,8 +330,7 @@ class ShardReader:
         version = int(self.file.attrs.get("schema_version", -1))
         if version != SCHEMA_VERSION:
             self.close()
-            raise DatasetError(f"{self.path.name}: schema version {version}, this bila reads "
-                               f"{SCHEMA_VERSION}; regenerate the dataset or install the matching bila")
+            raise version_error(self.path, version)
 
     def __enter__(self) -> ShardReader:
         return self
@@ -301,16 +359,16 @@ class ShardReader:
         """Rows of ``table`` belonging to the episode at ``row``."""
         group = self.file[table]
         lo, hi = (int(x) for x in group["offset"][row:row + 2])
-        out = {}
-        for name, spec in TABLES[table].items():
-            values = group[name][lo:hi]
-            if spec == "str":
-                out[name] = [v.decode() if isinstance(v, bytes) else v for v in values]
-            elif spec == "vlen_int16":
-                out[name] = [tuple(int(x) for x in v) for v in values]
-            else:
-                out[name] = values.tolist()
-        return out
+        return {name: _column(group[name][lo:hi], spec) for name, spec in TABLES[table].items()}
+
+    def episode_rows(self, table: str) -> list[dict[str, list]]:
+        """What `table` gives for each episode of the shard, in row order, read one column at a time (a few
+        reads per shard, not per episode), for tools that go over every episode (validation, the data card)."""
+        group = self.file[table]
+        offsets = group["offset"][()]
+        columns = {name: _column(group[name][()], spec) for name, spec in TABLES[table].items()}
+        return [{name: column[offsets[k]:offsets[k + 1]] for name, column in columns.items()}
+                for k in range(len(offsets) - 1)]
 
     def record(self, row: int) -> EpisodeRecord:
         """The episode at ``row``, decoded (see `EpisodeRecord`)."""
@@ -323,8 +381,9 @@ class ShardReader:
             raise DatasetError(f"{self.path.name}: no episode row {row} (it has {len(self)})")
         f, out = self.file, {}
         for name in names:
-            if name in _TABLE_DECODERS:
-                out[name] = _TABLE_DECODERS[name](self.table(name, row))
+            if name in _TABLE_DECODERS or name in _DERIVED:
+                table = _DERIVED[name][0] if name in _DERIVED else name
+                out[name] = decode_rows(name, {table: self.table(table, row)})
             elif name in ("depth", "target_depth"):
                 out[name] = depth_from_mm(f[name][row])
             elif name == "attention":
@@ -420,9 +479,10 @@ class DatasetDir:
                                "(again, if it was interrupted) to finish it") from None
         except (OSError, json.JSONDecodeError) as error:
             raise DatasetError(f"{manifest} is unreadable ({error}); re-run the generate command") from None
-        if self.manifest.get("format") != FORMAT or self.manifest.get("schema_version") != SCHEMA_VERSION:
-            raise DatasetError(f"{manifest}: schema version {self.manifest.get('schema_version')}, this bila "
-                               f"reads {SCHEMA_VERSION}; regenerate the dataset or install the matching bila")
+        if self.manifest.get("format") != FORMAT:
+            raise DatasetError(f"{manifest} is not a bila dataset manifest; run `bila-sim generate` to make one")
+        if self.manifest.get("schema_version") != SCHEMA_VERSION:
+            raise version_error(self.path, self.manifest.get("schema_version"))
 
     @property
     def seed(self) -> int:

@@ -1,22 +1,41 @@
 """``bila-sim validate``: is a dataset folder whole, consistent and what its manifest says?
 
 Checks, in order, stopping at the first fault with a `DatasetError` that names
-the file (and the episode) at fault: the manifest; every shard's presence,
-sha256 and schema; per-episode checksums when a shard's sha256 is wrong (to
-name the damaged episode); counts against the manifest; the splits file's
+the file (and the episode) at fault: the manifest (its schema version: a
+version-1 folder is refused with one line that says to regenerate it); every
+shard's presence, sha256 and schema; per-episode checksums when a shard's
+sha256 is wrong (to name the damaged episode); counts against the manifest;
+each episode's tables (`check_tables`: outcome causes and evidence, caption
+statements and facts, the target's and obstacles' geometry); that every caption
+is true (`check_captions`: its text parses back to exactly its facts, and every
+fact holds of the episode's outcomes, objects and placement); the splits file's
 checksum, that split members exist, that the parts of a split do not overlap,
-that caption splits hold only collision episodes, and that held-out splits
-keep their room or obstacle types out of training.
+that the paper's caption splits hold only collision episodes, that held-out
+splits keep their room or obstacle types out of training, and that every
+captioning split is nested in the CAM split that feeds it (`PIPELINES`).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader, check_schema, sha256_file
-from bila_sim.data.splits import PARTS
+from bila_sim.data.schema import TABLES
+from bila_sim.data.shards import (
+    THING_ROLES,
+    DatasetDir,
+    DatasetError,
+    ShardReader,
+    check_schema,
+    decode_rows,
+    sha256_file,
+)
+from bila_sim.data.splits import COLLISION_ONLY, PARTS, PIPELINES, leaks
+from bila_sim.facts import TARGET_ID
+from bila_sim.language.parse import CaptionParseError, caption_facts
+from bila_sim.language.truth import false_facts
 
 
 def _damaged_episode(path: Path) -> str:
@@ -52,15 +71,19 @@ def validate(data_dir: str | Path) -> list[str]:
             if len(reader) != shard["episodes"]:
                 raise DatasetError(f"{shard['file']}: {len(reader)} episodes, the manifest says {shard['episodes']}")
             index, collision, room = reader.column("index"), reader.column("collision"), reader.column("room")
+            destination, board = reader.column("destination"), reader.column("placement_surface")
             first, attempts = shard["first_index"], shard["attempts"]
             if np.any((index < first) | (index >= first + attempts)) or len(set(index.tolist())) != len(index):
                 raise DatasetError(f"{shard['file']}: episode indices outside [{first}, {first + attempts}) "
                                    "or duplicated")
-            offsets = reader.file["instances/offset"][()]
-            names = [n.decode() for n in reader.file["instances/name"][()]]
-            roles = [r.decode() for r in reader.file["instances/role"][()]]
+            tables = {table: reader.episode_rows(table) for table in TABLES}
             for row, k in enumerate(index.tolist()):
-                obstacles = tuple(names[i] for i in range(offsets[row], offsets[row + 1]) if roles[i] == "obstacle")
+                rows = {table: per_episode[row] for table, per_episode in tables.items()}
+                fault = check_tables(rows) or check_captions(rows, str(destination[row]), int(board[row]))
+                if fault:
+                    raise DatasetError(f"{shard['file']}: episode {k}: {fault}; regenerate the dataset")
+                inst = rows["instances"]
+                obstacles = tuple(n for n, r in zip(inst["name"], inst["role"], strict=True) if r == "obstacle")
                 infos[k] = (bool(collision[row]), str(room[row]), obstacles)
     if len(infos) != manifest["episodes"]:
         raise DatasetError(f"the shards hold {len(infos)} episodes, the manifest says {manifest['episodes']}")
@@ -74,7 +97,77 @@ def validate(data_dir: str | Path) -> list[str]:
               for name, parts in splits.items())]
 
 
+def check_tables(rows: dict[str, dict[str, list]]) -> str | None:
+    """The first inconsistency among one episode's tables (as `ShardReader.table` gives them), or None.
+
+    Outcome causes index the outcomes; evidence indexes the contact events, and
+    the event it names began no later than the outcome and involves its subject,
+    with the impulse the outcome stores (no evidence: impulse 0); a caption's
+    ``stated`` indexes the outcomes and its ``facts`` are not empty; the target
+    and every obstacle have a finite head-camera position, the target on no
+    board (-1, edge distance inf), each obstacle on a board (>= 0, a finite edge
+    distance); the other instances have no geometry (NaN, -1, inf).
+    """
+    ev, oc, caps, inst = rows["events"], rows["outcomes"], rows["captions"], rows["instances"]
+    n_events, n_outcomes = len(ev["a"]), len(oc["kind"])
+    for k in range(n_outcomes):
+        cause, evidence, impulse = oc["cause"][k], oc["evidence"][k], oc["impulse"][k]
+        if not -1 <= cause < n_outcomes:
+            return f"outcome {k} names cause {cause}, not one of its {n_outcomes} outcomes"
+        if evidence == -1:
+            if impulse != 0.0:
+                return f"outcome {k} has impulse {impulse} but no evidence"
+            continue
+        if not 0 <= evidence < n_events:
+            return f"outcome {k} names evidence {evidence}, not one of its {n_events} contact events"
+        if oc["subject"][k] not in (ev["a"][evidence], ev["b"][evidence]) or ev["onset"][evidence] > oc["step"][k]:
+            return (f"outcome {k} ({oc['kind'][k]} of instance {oc['subject'][k]} at step {oc['step'][k]}) names "
+                    f"evidence {evidence}, a contact of {ev['a'][evidence]} and {ev['b'][evidence]} from step "
+                    f"{ev['onset'][evidence]}")
+        if impulse != ev["impulse"][evidence]:
+            return f"outcome {k} stores impulse {impulse}, its evidence {evidence} has {ev['impulse'][evidence]}"
+    for k, (stated, facts) in enumerate(zip(caps["stated"], caps["facts"], strict=True)):
+        if not set(stated) <= set(range(n_outcomes)):
+            return f"caption {k} states outcomes {list(stated)}, the episode has {n_outcomes}"
+        if not facts:
+            return f"caption {k} ({caps['text'][k]!r}) has no facts"
+    for i, role, position, board, edge in zip(inst["id"], inst["role"], inst["position"], inst["board"],
+                                              inst["edge_distance"], strict=True):
+        finite = all(math.isfinite(x) for x in position)
+        if role not in THING_ROLES:
+            if finite or board != -1 or edge != math.inf:
+                return f"instance {i} ({role}) has a position, board or edge distance; only objects have them"
+        elif not finite:
+            return f"instance {i} ({role}) has no head-camera position"
+        elif role == "target" and (i != TARGET_ID or board != -1 or edge != math.inf):
+            return f"the target (instance {i}) must be instance {TARGET_ID}, on board -1 with edge distance inf"
+        elif role == "obstacle" and (board < 0 or not math.isfinite(edge)):
+            return f"obstacle {i} is on board {board} with edge distance {edge}; it must stand on a board"
+    return None
+
+
+def check_captions(rows: dict[str, dict[str, list]], destination: str, board: int) -> str | None:
+    """The first caption of one episode that is not verifiably true, or None: its text must parse
+    back to exactly its stored facts (`caption_facts`), and each fact must hold of the episode
+    (`false_facts`: the outcomes, the head camera's things, the destination and ``board``)."""
+    outcomes, things = decode_rows("outcomes", rows), decode_rows("things", rows)
+    for k, caption in enumerate(decode_rows("captions", rows)):
+        try:
+            parsed = caption_facts(caption.text, caption.lang)
+        except CaptionParseError as error:
+            return f"caption {k} ({caption.text!r}) does not parse: {error}"
+        if parsed != caption.facts:
+            return (f"caption {k} ({caption.text!r}) reads as {sorted(set(parsed) ^ set(caption.facts))} "
+                    "differently from its stored facts")
+        if wrong := false_facts(caption.facts, outcomes, things, destination, board):
+            return f"caption {k} ({caption.text!r}) states what did not happen: {', '.join(wrong)}"
+    return None
+
+
 def _check_splits(splits: dict, infos: dict[int, tuple[bool, str, tuple[str, ...]]], options: dict) -> None:
+    for name in (*PIPELINES, *PIPELINES.values()):
+        if name not in splits:
+            raise DatasetError(f"splits.json has no split {name!r}; re-run the generate command to rewrite it")
     for name, parts in splits.items():
         seen: set[int] = set()
         for part in PARTS:
@@ -84,14 +177,18 @@ def _check_splits(splits: dict, infos: dict[int, tuple[bool, str, tuple[str, ...
             if overlap := sorted(members & seen)[:3]:
                 raise DatasetError(f"splits.json: {name}/{part} shares episodes with another part: {overlap}")
             seen |= members
-            if name != "cam" and (safe := [k for k in sorted(members) if not infos[k][0]][:3]):
+            if name in COLLISION_ONLY and (safe := [k for k in sorted(members) if not infos[k][0]][:3]):
                 raise DatasetError(f"splits.json: {name}/{part} holds episodes without a collision: {safe}")
     room = options["unseen_room"]
     held = set(options["unseen_obstacles"])
-    for part in ("train", "val"):
-        if any(infos[k][1] == room for k in splits["unseen_room"][part]):
-            raise DatasetError(f"splits.json: unseen_room/{part} holds episodes of the held-out room {room}")
-        if any(held & set(infos[k][2]) for k in splits["unseen_objects"][part]):
-            raise DatasetError(f"splits.json: unseen_objects/{part} holds episodes with held-out obstacles")
-    if any(infos[k][1] != room for k in splits["unseen_room"]["test"]):
-        raise DatasetError(f"splits.json: unseen_room/test holds episodes of rooms other than {room}")
+    for name in ("unseen_room", "cam_unseen_room", "unseen_objects", "cam_unseen_objects"):
+        for part in ("train", "val"):
+            if "room" in name and any(infos[k][1] == room for k in splits[name][part]):
+                raise DatasetError(f"splits.json: {name}/{part} holds episodes of the held-out room {room}")
+            if "objects" in name and any(held & set(infos[k][2]) for k in splits[name][part]):
+                raise DatasetError(f"splits.json: {name}/{part} holds episodes with held-out obstacles")
+        if "room" in name and any(infos[k][1] != room for k in splits[name]["test"]):
+            raise DatasetError(f"splits.json: {name}/test holds episodes of rooms other than {room}")
+    if leak := leaks(splits):
+        raise DatasetError(f"splits.json: {leak[0]} (a captioner would be evaluated on episodes its CAM "
+                           "was trained on); re-run the generate command to rewrite it")

@@ -98,7 +98,8 @@ def outcome_text(kind: str, subject: str, obj: str | None) -> str:
 def timeline_rows(episode: EpisodeRecord, names: dict[int, str]) -> list[tuple[str, str, list[tuple[int, int]]]]:
     """The timeline's rows, top to bottom: ("contact", "a / b", [(onset, offset), ...]) per pair of instances
     in contact, then ("outcome", "n. what happened", [(step, step)]) per outcome, each on its own row so
-    that no two annotations share a line."""
+    that no two annotations share a line. An outcome with a cause names it ("after 1."), and the impulse
+    of the contact that shows it when there is one ("after 1., 0.12 N s")."""
     rows = []
     for a, b in sorted({(e.a, e.b) for e in episode.events}):
         spans = [(e.onset, e.offset) for e in episode.events if (e.a, e.b) == (a, b)]
@@ -106,6 +107,8 @@ def timeline_rows(episode: EpisodeRecord, names: dict[int, str]) -> list[tuple[s
     for n, o in enumerate(episode.outcomes, 1):
         text = outcome_text(o.kind, str(names.get(o.subject, o.subject)),
                             str(names.get(o.object, o.object)) if o.object >= 0 else None)
+        if o.cause >= 0:
+            text += f" (after {o.cause + 1}." + (f", {o.impulse:.2f} N s)" if o.evidenced else ")")
         rows.append(("outcome", f"{n}. {text}", [(o.step, o.step)]))
     return rows
 

@@ -143,7 +143,7 @@ def test_caption_spans_mark_the_phrases_and_the_names():
     said = {(SENTENCE[a:b], cls) for a, b, cls in spans}
     assert {("toy block", "object"), ("vase", "object"), ("baby bottle", "object"),
             ("robot's arm", "object")} <= said
-    assert any(cls == "hit" and "hit the" in text for text, cls in said)
+    assert ("hit", "hit") in said and ("brush against", "hit") in said
     assert any(cls == "tips_over" and text.startswith("fall over") for text, cls in said)
     assert any(cls == "tips_over" and text.startswith("topple") for text, cls in said)
     ja = "把持している積み木は花瓶に当たるでしょう。"

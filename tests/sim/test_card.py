@@ -17,11 +17,16 @@ import cv2
 import pytest
 
 from bila_sim.data.card import english_tokenizer, write_card
-from bila_sim.data.shards import DatasetError, ShardReader
+from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.errors import BilaError
+from bila_sim.facts import OUTCOME_KINDS
+from bila_sim.language import display_name, english_tokens
+from bila_sim.language.parse import primary_object
+from bila_sim.world import catalog
 
-SECTIONS = ("## Purpose", "## How it was generated", "## Sizes and splits", "## Distributions", "## Language",
-            "## Example captions", "## Example pictures", "## Known limitations", "## License", "## Checksum")
+SECTIONS = ("## Purpose", "## How it was generated", "## Sizes and splits", "## Distributions", "## Outcomes",
+            "## Language", "## Caption baselines", "## Example captions", "## Random captions",
+            "## Example pictures", "## Known limitations", "## License", "## Checksum")
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -147,3 +152,79 @@ def test_an_output_folder_that_does_not_exist_is_refused(data_dir: Path, tmp_pat
     with pytest.raises(BilaError, match="does not exist"):
         write_card(data_dir, tmp_path / "missing" / "card.md")
     assert not (tmp_path / "missing").exists()
+
+
+def _table_after(text: str, heading: str) -> list[list[str]]:
+    """The rows (cells) of the first Markdown table after the line starting with ``heading``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(heading))
+    first = next(i for i in range(start, len(lines)) if lines[i].startswith("|"))
+    rows = []
+    for line in lines[first + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([cell.strip() for cell in line.strip("|").split("|")])
+    return rows
+
+
+def test_outcome_sets_and_shapes_match_the_shards(data_dir: Path, card: Path):
+    text = card.read_text(encoding="utf-8")
+    data = DatasetDir(data_dir)
+    records = [data.record(i) for p in ("train", "val", "test") for i in data.splits()["cam"][p]]
+    sets = {}
+    for r in records:
+        name = ", ".join(f"`{k}`" for k in OUTCOME_KINDS if k in {o.kind for o in r.outcomes}) or "none"
+        sets[name] = sets.get(name, 0) + 1
+    rows = _table_after(text, "Outcome sets")
+    assert {row[0]: int(row[1]) for row in rows} == sets
+    assert all(row[2] == f"{int(row[1]) / len(records):.1%}" for row in rows)
+    shape = {o.name: o.shape for o in catalog.OBJECTS}
+    rows = {row[0]: [int(x) for x in row[1:]] for row in _table_after(text, "Outcomes per shape")}
+    assert list(rows)[:len(catalog.SHAPES)] == list(catalog.SHAPES)
+    for k, kind in enumerate(OUTCOME_KINDS):
+        for name in catalog.SHAPES:
+            assert rows[name][k] == sum(o.kind == kind and shape.get(r.names[o.subject]) == name
+                                        for r in records for o in r.outcomes), (name, kind)
+        assert sum(counts[k] for counts in rows.values()) == sum(o.kind == kind for r in records for o in r.outcomes)
+
+
+def test_the_template_baseline_is_scored_as_pycocoevalcap_scores_it(data_dir: Path, card: Path):
+    """The fixed template's CIDEr-D and BLEU-4, recomputed here with pycocoevalcap on the English tokens."""
+    cider_cls = pytest.importorskip("pycocoevalcap.cider.cider").Cider
+    bleu_cls = pytest.importorskip("pycocoevalcap.bleu.bleu").Bleu
+    text = card.read_text(encoding="utf-8")
+    data = DatasetDir(data_dir)
+    test = data.splits()["caption"]["test"]
+    rows = {(row[0], row[1]): row[2:] for row in _table_after(text, "| language | baseline")}
+    assert set(rows) == {(lang, name) for lang in ("en", "ja") for name in ("oracle", "template", "blind")}
+    gts, res = {}, {}
+    for k in test:
+        r = data.record(k)
+        obstacle = display_name(primary_object(list(r.outcomes), r.names), "en")
+        res[k] = [" ".join(english_tokens(f"The {display_name(r.target, 'en')} being placed will hit the "
+                                          f"{obstacle} and tip over."))]
+        gts[k] = [" ".join(english_tokens(t)) for t in r.texts("en")]
+    cider, _ = cider_cls().compute_score(gts, res)
+    bleu, _ = bleu_cls(4).compute_score(gts, res, verbose=0)
+    cider_card, bleu_card, ratio = rows["en", "template"]
+    assert (cider_card, bleu_card) == (f"{100 * cider:.1f}", f"{100 * bleu[3]:.1f}")
+    assert rows["en", "oracle"][2] == "100.0%"  # the ratio is of the unrounded scores: within a rounding step
+    assert abs(float(ratio.rstrip("%")) - 100 * float(cider_card) / float(rows["en", "oracle"][0])) < 0.15
+    assert f"on the {len(test)} episodes of `caption/test`" in text
+
+
+def test_twenty_random_captions_per_language_from_the_data(data_dir: Path, card: Path):
+    text = card.read_text(encoding="utf-8")
+    section = text[text.index("## Random captions"):text.index("## Example pictures")]
+    for lang in ("en", "ja"):
+        block = section[section.index(f"\n{lang}:\n"):]
+        shown = re.findall(r"^\d+\. \(episode (\d+)\) (.+)$", block, re.MULTILINE)[:20]
+        stored = set(_captions(data_dir, lang))
+        assert len(shown) == 20 and all(t in stored for _, t in shown), lang
+
+
+def test_the_card_counts_no_leak_between_captioner_and_cam(card: Path):
+    text = card.read_text(encoding="utf-8")
+    rows = _table_after(text, "Each captioning split is nested")
+    assert [row[0] for row in rows] == ["`caption`", "`caption_mixed`", "`unseen_room`", "`unseen_objects`"]
+    assert all(row[2] == "0" for row in rows) and "Nesting: every part inside its CAM part." in text

@@ -10,22 +10,25 @@ import time
 from pathlib import Path
 
 import cv2
+import h5py
 import numpy as np
 import pytest
 
 from bila_sim.config import GeneratorConfig, config_from_dict, load_config
 from bila_sim.data import EpisodeRecord, InstanceRecord
+from bila_sim.data.card import write_card
 from bila_sim.data.generate import encode_episode, episode_rng, generate
 from bila_sim.data.replay import replay_frames
 from bila_sim.data.schema import depth_from_mm, depth_to_mm
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
-from bila_sim.data.validate import validate
+from bila_sim.data.validate import check_tables, validate
 from bila_sim.episode.run import run_episode
 from bila_sim.errors import BilaError, ConfigError
-from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, is_collision
-from bila_sim.language import Caption
+from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, Thing, is_collision
+from bila_sim.language import Caption, describe
 from bila_sim.language.grammar import required
-from bila_sim.language.parse import mentioned_objects
+from bila_sim.language.parse import caption_facts, involved_objects
+from bila_sim.language.truth import false_facts
 from bila_sim.viz.fonts import japanese_font
 from bila_sim.viz.sheet import episode_sheet
 
@@ -133,9 +136,11 @@ def test_every_caption_is_grounded_in_its_events(grounding_set):
                     text, stated = caption.text, caption.stated
                     assert set(stated) <= set(range(len(outcomes))), text
                     assert required(outcomes) <= set(stated), text
+                    assert caption_facts(text, caption.lang) == caption.facts, text
+                    assert false_facts(caption.facts, outcomes, e.things, e.destination, e.placement_surface) == []
                     involved = {names[TARGET_ID]} | {
                         names[i] for k in stated for i in (outcomes[k].subject, outcomes[k].object) if i >= 4}
-                    assert mentioned_objects(text, caption.lang) <= involved, (text, involved)
+                    assert involved_objects(text, caption.lang) | {names[TARGET_ID]} == involved, (text, involved)
                     if not e.collision:
                         assert not any(outcomes[k].kind in ("hit", "lands_on") for k in stated)
     assert total >= 190 and 0.2 < collisions / total < 0.9
@@ -265,6 +270,92 @@ def test_a_stored_episode_is_a_typed_record(dataset):
     assert e.texts("en") == [c.text for c in e.captions[:5]] and e.texts("ja") == [c.text for c in e.captions[5:]]
     assert 0 <= e.release_step < e.steps and e.first_hit_step == min(o.step for o in e.outcomes if o.kind == "hit")
     assert "<mujoco" in e.model_xml and e.initial_qpos.dtype == np.float64
+    # schema 2: evidence of causes, caption facts, the objects' head-camera geometry
+    assert all(isinstance(x.impulse, float) and x.impulse >= 0 for x in e.events)
+    for o in e.outcomes:
+        if o.evidence >= 0:
+            shown = e.events[o.evidence]
+            assert o.subject in (shown.a, shown.b) and shown.onset <= o.step and o.impulse == shown.impulse
+        else:
+            assert o.impulse == 0.0 and not o.evidenced
+    assert all(c.facts and list(c.facts) == sorted(c.facts) for c in e.captions)
+    assert all(isinstance(t, Thing) for t in e.things)
+    assert [t.id for t in e.things] == [TARGET_ID, *(i.id for i in e.obstacles)]
+    target, *obstacles = e.things
+    assert target.name == e.target and target.board == -1 and target.edge_distance == np.inf
+    for thing, inst in zip(obstacles, e.obstacles, strict=True):
+        assert (thing.name, thing.pixels, thing.position) == (inst.name, inst.pixels, inst.position)
+        assert thing.board >= 0 and np.isfinite(thing.edge_distance) and thing.position[2] > 0  # in front
+    assert all(i.position is None and i.board == -1 for i in e.instances[:3])
+
+
+def test_a_stored_episode_can_be_captioned_again(dataset):
+    """`record.things` is everything the grammar needs: captions drawn again from a stored episode are
+    true of it and their facts are what the parser reads back, as for the stored ones."""
+    data = DatasetDir(dataset)
+    for k in data.splits()["cam"]["train"][:4]:
+        e = data.record(k)
+        again = describe(list(e.outcomes), e.things, e.destination, e.placement_surface, np.random.default_rng(k),
+                         n_refs=2)
+        assert [c.lang for c in again] == ["en", "en", "ja", "ja"]
+        for caption in (*e.captions, *again):
+            assert tuple(caption_facts(caption.text, caption.lang)) == caption.facts, caption.text
+            assert required(list(e.outcomes)) <= set(caption.stated), caption.text
+
+
+def _as_version_1(source: Path, copy: Path) -> Path:
+    """A copy of dataset ``source`` that says it is schema version 1 (manifest and shard attributes)."""
+    copy.mkdir()
+    for name, data in _files(source).items():
+        (copy / name).write_bytes(data)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    (copy / "manifest.json").write_text(json.dumps({**manifest, "schema_version": 1}))
+    for path in copy.glob("shard-*.h5"):
+        with h5py.File(path, "r+") as f:
+            f.attrs["schema_version"] = 1
+    return copy
+
+
+def test_a_version_1_dataset_is_refused_with_one_line_that_says_to_regenerate(dataset, tmp_path):
+    old = _as_version_1(dataset, tmp_path / "old")
+    for read in (DatasetDir, lambda p: ShardReader(p / "shard-00000.h5"), lambda p: write_card(p, tmp_path / "c.md")):
+        with pytest.raises(DatasetError, match="schema version 1; this bila_sim reads version 2: .*regenerate") as e:
+            read(old)
+        assert "\n" not in str(e.value) and str(old) in str(e.value) and "make dataset" in str(e.value)
+    for command in (["validate", str(old)], ["replay", str(old), "--episode", "0"]):
+        done = _cli(*command)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "schema version 1" in done.stderr
+
+
+def test_validate_checks_evidence_facts_and_geometry(dataset):
+    """`check_tables` names what is wrong with one episode's tables (validate calls it for every episode)."""
+    data = DatasetDir(dataset)
+    k = max(data.splits()["caption"]["train"], key=lambda i: len(data.record(i).outcomes))
+    path, row = data.locate(k)
+    with ShardReader(path) as reader:
+        rows = {table: reader.table(table, row) for table in ("instances", "events", "outcomes", "captions")}
+    assert check_tables(rows) is None
+
+    def broken(table: str, column: str, i: int, value) -> str | None:
+        copy = {t: {c: list(v) for c, v in cols.items()} for t, cols in rows.items()}
+        copy[table][column][i] = value
+        return check_tables(copy)
+
+    outcomes = rows["outcomes"]
+    assert "not one of its" in broken("outcomes", "evidence", 0, len(rows["events"]["a"]))
+    if -1 in outcomes["evidence"]:
+        assert "no evidence" in broken("outcomes", "impulse", outcomes["evidence"].index(-1), 0.5)
+    if any(ev >= 0 for ev in outcomes["evidence"]):
+        i = next(i for i, ev in enumerate(outcomes["evidence"]) if ev >= 0)
+        assert "stores impulse" in broken("outcomes", "impulse", i, outcomes["impulse"][i] + 1.0)
+        assert "names evidence" in broken("outcomes", "step", i, rows["events"]["onset"][outcomes["evidence"][i]] - 1)
+    assert "has no facts" in broken("captions", "facts", 0, ())
+    assert "states outcomes" in broken("captions", "stated", 0, (len(outcomes["kind"]),))
+    target = rows["instances"]["id"].index(TARGET_ID)
+    assert "no head-camera position" in broken("instances", "position", target, [np.nan] * 3)
+    assert "board -1" in broken("instances", "board", target, 0)
+    assert "must stand on a board" in broken("instances", "board", target + 1, -1)
+    assert "only objects" in broken("instances", "position", 0, [0.0, 0.0, 1.0])
 
 
 def test_an_episode_run_again_encodes_to_its_stored_bytes(dataset):

@@ -24,7 +24,7 @@ def exported(tiny_data, tmp_path_factory):
     out = tmp_path_factory.mktemp("hf") / "tiny-hf"
     done = _cli("export", str(tiny_data), "--format", "hf", "--out", str(out))
     assert done.returncode == 0, done.stderr
-    assert f"wrote {out} (hf): 4 configurations" in done.stdout
+    assert f"wrote {out} (hf): {len(DatasetDir(tiny_data).splits())} configurations" in done.stdout
     return out
 
 
@@ -43,16 +43,19 @@ def _assert_row_is_record(row: dict, record) -> None:
     for name in ("head_intrinsics", "head_extrinsics", "target_intrinsics", "target_extrinsics"):
         assert np.array_equal(np.array(row[name], np.float32), getattr(record, name)), name
     assert row["captions_en"] == record.texts("en") and row["captions_ja"] == record.texts("ja")
-    assert [(c["lang"], c["text"], tuple(c["stated"])) for c in row["captions"]] == \
-        [(c.lang, c.text, c.stated) for c in record.captions]
-    assert [(o["kind"], o["subject"], o["object"], o["step"], o["cause"]) for o in row["outcomes"]] == \
-        [(o.kind, o.subject, o.object, o.step, o.cause) for o in record.outcomes]
-    assert [(i["id"], i["name"], i["role"], i["pixels"]) for i in row["instances"]] == \
-        [(i.id, i.name, i.role, i.pixels) for i in record.instances]
+    assert [(c["lang"], c["text"], tuple(c["stated"]), tuple(c["facts"])) for c in row["captions"]] == \
+        [(c.lang, c.text, c.stated, c.facts) for c in record.captions]
+    assert [(o["kind"], o["subject"], o["object"], o["step"], o["cause"], o["evidence"], o["impulse"])
+            for o in row["outcomes"]] == \
+        [(o.kind, o.subject, o.object, o.step, o.cause, o.evidence, o.impulse) for o in record.outcomes]
+    assert [(i["id"], i["name"], i["role"], i["pixels"], i["board"], i["edge_distance"]) for i in row["instances"]] == \
+        [(i.id, i.name, i.role, i.pixels, i.board, i.edge_distance) for i in record.instances]
+    assert [None if i["position"] is None else tuple(i["position"]) for i in row["instances"]] == \
+        [i.position for i in record.instances]
     assert [None if i["box"] is None else tuple(i["box"]) for i in row["instances"]] == \
         [i.box for i in record.instances]
-    assert [(e["a"], e["b"], e["onset"], e["offset"]) for e in row["events"]] == \
-        [(e.a, e.b, e.onset, e.offset) for e in record.events]
+    assert [(e["a"], e["b"], e["onset"], e["offset"], e["impulse"]) for e in row["events"]] == \
+        [(e.a, e.b, e.onset, e.offset, e.impulse) for e in record.events]
     assert np.allclose([e["peak_force"] for e in row["events"]], [e.peak_force for e in record.events], rtol=0)
 
 
