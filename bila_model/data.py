@@ -40,8 +40,9 @@ from bila_sim.language import tokenize
 IMAGE_SIZE = 112
 DEPTH_RANGE = 3.0
 """Depth (m) mapped to 1.0; farther is clipped (the destination is within ~1.5 m)."""
-CACHE_VERSION = 2
-"""Bumped when the cached arrays' layout changes (2: outcomes stored as Outcome tuples)."""
+CACHE_VERSION = 3
+"""Bumped when the cached arrays' layout changes (2: outcomes stored as Outcome tuples;
+3: outcomes carry their cause's evidence, schema 2)."""
 MAX_OBSTACLES = 12
 PAD, BOS, EOS, UNK = 0, 1, 2, 3
 SPECIALS = ("<pad>", "<bos>", "<eos>", "<unk>")

@@ -63,7 +63,15 @@ from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
 
 from bila_sim.errors import ConfigError, MissingDependencyError
 from bila_sim.facts import COLLISION_KINDS, STATES, Outcome
-from bila_sim.language import LANGS, MAJOR, japanese_tokens, mentioned_objects, predicted_kinds, primary_object
+from bila_sim.language import (
+    LANGS,
+    MAJOR,
+    japanese_tokens,
+    mentioned_objects,
+    predicted_kinds,
+    primary_object,
+    required,
+)
 
 NGRAM_METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
 MAJOR_STATES = tuple(k for k in MAJOR if k in STATES)
@@ -265,7 +273,9 @@ def grounded_scores(predictions: dict[str, str], episodes: dict[str, GroundTruth
     ``object``: over collision episodes, the primary obstacle is named
     (`mentioned_objects`); ``None`` without collision episodes. ``outcome``:
     the major consequences stated (tips over, falls off, rolls, of anything)
-    are exactly those that happen. ``collision``: a contact is stated exactly
+    include every one that each reference states (`required`: those that befall
+    the primary interaction's objects first) and none that does not happen.
+    ``collision``: a contact is stated exactly
     when the episode collides. ``per_item`` holds each item's 0/1.
     """
     _check_inputs(predictions, episodes, "episode")
@@ -277,7 +287,8 @@ def grounded_scores(predictions: dict[str, str], episodes: dict[str, GroundTruth
             named = primary_object(truth.outcomes, truth.names) in mentioned_objects(text, lang)
             per_item["object"][key] = float(named)
         happened = {o.kind for o in truth.outcomes} & set(MAJOR_STATES)
-        per_item["outcome"][key] = float(kinds & set(MAJOR_STATES) == happened)
+        must = {truth.outcomes[i].kind for i in required(truth.outcomes)} & set(MAJOR_STATES)
+        per_item["outcome"][key] = float(must <= kinds & set(MAJOR_STATES) <= happened)
         per_item["collision"][key] = float(bool(kinds & COLLISION_KINDS) == truth.collision)
     corpus = {metric: 100 * sum(items.values()) / len(items) if items else None
               for metric, items in per_item.items()}

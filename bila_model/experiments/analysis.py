@@ -5,15 +5,15 @@ error. Here every reference caption was generated from the episode's outcome
 record, so the same sorting can be decided from that record instead of by a
 person: `categorize` reads what a predicted sentence states with the metrics'
 own readers (`bila_sim.language.parse.predicted_kinds`,
-`bila_sim.language.parse.mentioned_objects`) and compares it with the outcomes,
+`bila_sim.language.parse.involved_objects`) and compares it with the outcomes,
 `error_analysis` applies it to the N lowest CIDEr-D episodes of a run, and
 `write_error_analysis` writes ``error_analysis.md``.
 
 The categories, each tested only when the earlier ones pass:
 
 1. ``serious collision description error``: collision vs. safe is wrong, or a
-   major outcome (tips over, falls off, rolls, knocks) that happened is not
-   stated, or one that did not happen is.
+   major outcome (tips over, falls off, rolls, knocks) that every reference
+   states (`required`) is not stated, or one that did not happen is.
 2. ``obstacle description error``: the primary obstacle (the one every
    reference names, `bila_model.metrics.primary_object`) is not named.
 3. ``over/under generation``: outcome kinds or objects that are not in the
@@ -42,7 +42,7 @@ from bila_model.metrics import COLLISION_KINDS, LANGS, MAJOR_STATES, GroundTruth
 from bila_sim import ConfigError, DatasetDir, DatasetError
 from bila_sim.data import ShardReader
 from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, TARGET_ID, Outcome, is_collision
-from bila_sim.language import display_name, mentioned_objects, required
+from bila_sim.language import display_name, involved_objects, required
 
 SERIOUS = "serious collision description error"
 OBSTACLE = "obstacle description error"
@@ -54,9 +54,9 @@ CATEGORIES = (SERIOUS, OBSTACLE, OVER_UNDER, OTHERS)
 DEFINITIONS = {
     SERIOUS: "The prediction gets collision vs. safe wrong (it states no contact, or says the placement is safe, "
              "when the robot touches an obstacle; or it states a contact when nothing is touched), or it misses "
-             "a major outcome that happened (tips over, falls off, rolls; a knock when the object it strikes is "
-             "not named), or it states a major outcome the record does not have. Decided with "
-             "`predicted_kinds` and `mentioned_objects` against the outcome kinds.",
+             "a major outcome that every reference states (tips over, falls off, rolls; a knock when the object it "
+             "strikes is not named; `required`), or it states a major outcome the record does not have. Decided with "
+             "`predicted_kinds` and `involved_objects` against the outcome kinds.",
     OBSTACLE: "The collision is right but the primary obstacle (the lands_on object, else the target's first hit, "
               "else the hand's or arm's first hit: the one every reference names, `primary_object`) is not "
               "named; the reason names any object said in its place (named, but not in the outcome record).",
@@ -194,7 +194,8 @@ def _serious(truth: GroundTruth, kinds: set[str], mentioned: set[str]) -> str | 
     if not truth.collision and said_collision:
         named = sorted(mentioned - {truth.names[TARGET_ID]})
         return "states a collision" + (f" with {_objects(named)}" if named else "") + ", the record has no contact"
-    problems = [f"omits that {describe_outcome(o, truth.names)}" for o in truth.outcomes
+    must = [truth.outcomes[i] for i in sorted(required(truth.outcomes))]
+    problems = [f"omits that {describe_outcome(o, truth.names)}" for o in must
                 if _missed_major(o, kinds, mentioned, truth.names)]
     happened = {o.kind for o in truth.outcomes}
     problems += [f"states that something {_KIND_PHRASES[k]}, which does not happen"
@@ -243,7 +244,7 @@ def categorize(prediction: str, truth: GroundTruth, lang: str = "en") -> tuple[s
         raise ConfigError(f"the ground truth says collision={truth.collision} but its outcomes say "
                          f"{is_collision(truth.outcomes)}; build it from one episode's record (`ground_truth`)")
     kinds = predicted_kinds(prediction, lang)
-    mentioned = mentioned_objects(prediction, lang)
+    mentioned = involved_objects(prediction, lang)
     reason = _serious(truth, kinds, mentioned)
     if reason:
         return SERIOUS, reason

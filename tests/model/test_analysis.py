@@ -6,6 +6,7 @@ import random
 import numpy as np
 import pytest
 from PIL import Image
+from situations import things_of
 
 from bila_model.experiments.analysis import (
     CATEGORIES,
@@ -101,7 +102,7 @@ def test_categories_read_japanese():
 def test_every_reference_the_grammar_writes_is_an_other(record):
     """References state exactly what the record holds, so none is an error (both languages)."""
     rng = np.random.default_rng(0)
-    for caption in describe(record.outcomes, NAMES, "desk", rng, n_refs=5):
+    for caption in describe(record.outcomes, things_of(NAMES), "desk", 0, rng, n_refs=5):
         assert categorize(caption.text, record, caption.lang)[0] == OTHERS, caption.text
 
 

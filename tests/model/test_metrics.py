@@ -15,6 +15,7 @@ from pycocoevalcap.bleu.bleu import Bleu
 from pycocoevalcap.cider.cider import Cider
 from pycocoevalcap.rouge.rouge import Rouge
 from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
+from situations import things_of
 
 from bila_model import metrics
 from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
@@ -198,7 +199,7 @@ TRUTH = {key: GroundTruth(outcomes, NAMES, is_collision(outcomes)) for key, outc
 
 
 def references(key: str, seed: int = 0) -> list:
-    return describe(EPISODES[key], NAMES, "desk", np.random.default_rng(seed), n_refs=5)
+    return describe(EPISODES[key], things_of(NAMES), "desk", 0, np.random.default_rng(seed), n_refs=5)
 
 
 def test_primary_object_follows_the_grammar():
