@@ -146,6 +146,16 @@ def test_every_caption_is_grounded_in_its_events(grounding_set):
     assert total >= 190 and 0.2 < collisions / total < 0.9
 
 
+@pytest.mark.slow
+def test_every_caption_of_500_episodes_parses_back_to_its_facts_and_is_true(tmp_path):
+    """The issue's bar: a 500-episode dataset, every caption's text read back to exactly its facts
+    and every fact true of its episode (what `validate` checks, episode by episode)."""
+    out = tmp_path / "ds"
+    generate(out, 500, 2, 5, GeneratorConfig(), progress=False)
+    report = validate(out)  # raises DatasetError naming the first caption that fails
+    assert "checksums and schema valid" in report[0]
+
+
 def test_splits_are_stratified_and_disjoint(grounding_set):
     data = DatasetDir(grounding_set)
     splits = data.splits()
