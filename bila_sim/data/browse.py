@@ -32,7 +32,7 @@ from bila_sim.data.shards import DatasetDir, ShardReader
 from bila_sim.errors import BilaError, ConfigError, UnknownNameError
 from bila_sim.facts import STATES
 from bila_sim.language import LANGS, display_name
-from bila_sim.language.parse import _phrases  # the grammar's own phrase patterns, as the metrics read them
+from bila_sim.language.parse import outcome_phrases
 from bila_sim.viz.browse import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary, SiteWriter, slug
 from bila_sim.viz.clips import FPS, SPEED, ClipInfo, clip_steps, episode_frames, require_av, write_video
 from bila_sim.world import render
@@ -131,7 +131,7 @@ def caption_spans(text: str, lang: str, objects: Iterable[str]) -> tuple[tuple[i
     if len(folded) != len(text):  # lower() changed a length (a rare letter): match the text as written
         folded = text
     rest = folded
-    for pattern, kinds in _phrases(lang):
+    for pattern, kinds in outcome_phrases(lang):
         for match in list(pattern.finditer(rest)):
             if match.end() > match.start():
                 spans.append((match.start(), match.end(), _shown_kind(kinds)))

@@ -164,7 +164,7 @@ class WorkerState:
         try:
             from bila_sim.world import render
 
-            render._gl_context()  # now, so that a node that cannot render says so before it is given work
+            render.gl_context()  # now, so that a node that cannot render says so before it is given work
         except BilaError as error:  # reported by ready(): a constructor that raises would only say "actor died"
             self.info["error"] = error
 

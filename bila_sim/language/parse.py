@@ -616,9 +616,11 @@ def _phrase_groups(lang: str) -> list[tuple[list[tuple[str, int]], set[str]]]:
 
 
 @cache
-def _phrases(lang: str) -> tuple[tuple[re.Pattern[str], frozenset[str]], ...]:
-    """Every phrase pattern with its kinds, most specific first: a phrase found is blanked out,
-    so that its words are not read again as part of a shorter one."""
+def outcome_phrases(lang: str) -> tuple[tuple[re.Pattern[str], frozenset[str]], ...]:
+    """Every outcome phrase of the lexicon as a lenient pattern with the kinds it states, most
+    specific first: a reader blanks out a phrase it found, so that its words are not read again
+    as part of a shorter one. What `predicted_kinds` reads a model's sentence with, and what the
+    episode browser marks in a caption."""
     table: dict[str, tuple[int, set[str]]] = {}
     for phrases, kinds in _phrase_groups(lang):
         for regex, size in phrases:
@@ -661,7 +663,7 @@ def predicted_kinds(text: str, lang: str) -> set[str]:
         return {"hit" if kind == "knocks" else kind for kind, _ in facts if kind in (*OUTCOME_KINDS, "safe")}
     rest = text.lower() if lang == "en" else text
     found: set[str] = set()
-    for pattern, kinds in _phrases(lang):
+    for pattern, kinds in outcome_phrases(lang):
         rest, n = pattern.subn("#", rest)
         if n:
             found |= kinds

@@ -30,7 +30,7 @@ def has_gl_context() -> bool:
     return _GL_CONTEXT is not None
 
 
-def _gl_context():
+def gl_context():
     """The process-wide GL context, created and made current on first use."""
     global _GL_CONTEXT
     if _GL_CONTEXT is None:
@@ -62,7 +62,7 @@ class Renderer:
                 f"image {width}x{height} exceeds the offscreen buffer "
                 f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}; "
                 "use a smaller size or raise physics.OFFSCREEN_SIZE")
-        _gl_context()
+        gl_context()
         self.model = model
         self.width, self.height = width, height
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
