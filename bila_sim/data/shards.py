@@ -380,10 +380,13 @@ class ShardReader:
         if not 0 <= row < len(self):
             raise DatasetError(f"{self.path.name}: no episode row {row} (it has {len(self)})")
         f, out = self.file, {}
+        tables: dict[str, dict[str, list]] = {}  # each table read once (instances give two fields)
         for name in names:
             if name in _TABLE_DECODERS or name in _DERIVED:
                 table = _DERIVED[name][0] if name in _DERIVED else name
-                out[name] = decode_rows(name, {table: self.table(table, row)})
+                if table not in tables:
+                    tables[table] = self.table(table, row)
+                out[name] = decode_rows(name, tables)
             elif name in ("depth", "target_depth"):
                 out[name] = depth_from_mm(f[name][row])
             elif name == "attention":

@@ -496,6 +496,15 @@ class _Ctx:
         return name
 
 
+def split_fact(fact: str) -> tuple[str, list[str]]:
+    """A canonical fact as (kind, arguments): ``"hit(plastic_bottle,apple@left)"`` ->
+    ``("hit", ["plastic_bottle", "apple@left"])``; a malformed fact has no arguments."""
+    kind, _, rest = fact.partition("(")
+    if not rest.endswith(")"):
+        return fact, []
+    return kind, rest[:-1].split(",")
+
+
 def outcome_fact(o: Outcome, canon: Callable[[int], str]) -> str:
     """The canonical fact of one outcome, with instances named by ``canon``."""
     if o.kind in STATES:

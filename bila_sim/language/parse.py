@@ -25,7 +25,7 @@ from functools import cache
 from bila_sim.errors import ConfigError
 from bila_sim.facts import OUTCOME_KINDS, STATES, Outcome, primary_interaction
 from bila_sim.language import words
-from bila_sim.language.grammar import LANGS, conjugate, display_name, locator_fact
+from bila_sim.language.grammar import LANGS, conjugate, display_name, locator_fact, split_fact
 from bila_sim.world.catalog import DESTINATIONS, OBJECTS
 
 
@@ -635,7 +635,7 @@ def _exact_facts(text: str, lang: str) -> list[tuple[str, list[str]]] | None:
         facts = caption_facts(text, lang)
     except CaptionParseError:
         return None
-    return [(f.partition("(")[0], f.partition("(")[2].removesuffix(")").split(",")) for f in facts]
+    return [split_fact(f) for f in facts]
 
 
 def involved_objects(text: str, lang: str) -> set[str]:

@@ -30,20 +30,12 @@ from bila_sim.facts import (
     touched_obstacles,
 )
 from bila_sim.language import relations
-from bila_sim.language.grammar import interaction_strength
+from bila_sim.language.grammar import interaction_strength, split_fact
 from bila_sim.world.catalog import get_destination, get_object
 
 _GEOMETRIC = ("left", "right", "near", "far", "edge", "upper", "lower")
 """Locator codes that say where an instance is (the rest say in which order it was mentioned)."""
 _AGENTS = {"hand": HAND_ID, "forearm": FOREARM_ID}
-
-
-def _split(fact: str) -> tuple[str, list[str]]:
-    """``kind(a,b)`` -> ("kind", ["a", "b"]); a malformed fact has no arguments."""
-    kind, _, rest = fact.partition("(")
-    if not rest.endswith(")"):
-        return fact, []
-    return kind, rest[:-1].split(",")
 
 
 class _Episode:
@@ -164,7 +156,7 @@ def false_facts(facts: Sequence[str], outcomes: Sequence[Outcome], things: Seque
     episode = _Episode(outcomes, things, destination, board)
     bad = []
     for fact in facts:
-        kind, args = _split(fact)
+        kind, args = split_fact(fact)
         arity, check = _CHECKS.get(kind, (-1, None))
         try:
             ok = check is not None and len(args) == arity and check(episode, args)

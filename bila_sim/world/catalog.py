@@ -9,8 +9,8 @@ Conventions shared by every entry:
 * lengths in metres, masses in kilograms, colours as linear RGBA in [0, 1];
 * an object's frame has its origin at the centre of the face it rests on, +z up,
   and ``size`` is the full extent of its axis-aligned bounding box in that frame;
-* ``friction`` is MuJoCo's sliding friction coefficient; ``rolls`` marks round
-  shapes that need rolling friction (``condim=6``) or they never come to rest;
+* ``friction`` is MuJoCo's sliding friction coefficient; round shapes (``rolls``,
+  from ``shape``) need rolling friction (``condim=6``) or they never come to rest;
 * ``shape``, ``colour`` and ``material`` are what captions may say about an object:
   the simulator's outcome rules read ``shape``, the grammar the other two.
 """
@@ -45,7 +45,6 @@ class ObjectType:
     friction: float
     collision: Collision
     colors: dict[str, RGBA]
-    rolls: bool = False
     shape: Shape = "irregular"
     colour: str = ""
     """The colour a person names it by ("red", "light_blue"), "" when its name already says
@@ -53,6 +52,12 @@ class ObjectType:
     material: str = ""
     """What it is made of, as a person would say it ("glass", "wooden"), "" when the name
     says it or it is not worth saying (fruit, a teddy bear)."""
+
+    @property
+    def rolls(self) -> bool:
+        """Whether it is round where it rests (a sphere, a cylinder on its side), so that it
+        needs rolling friction (``condim=6``) to come to rest."""
+        return self.shape in ("sphere", "lying_cylinder")
 
 
 @dataclass(frozen=True)
@@ -102,7 +107,6 @@ OBJECTS: tuple[ObjectType, ...] = (
     # ---- 25 obstacles ------------------------------------------------------
     ObjectType("apple", "りんご", "obstacle", (0.08, 0.08, 0.08), 0.18, 0.6, "hull",
                {"body": _c(200, 30, 35), "stem": _c(90, 60, 30), "leaf": _c(60, 140, 50)},
-               rolls=True,
                shape="sphere", colour="red", material=""),
     ObjectType("ketchup_container", "ケチャップの容器", "obstacle", (0.07, 0.05, 0.19), 0.30, 0.6,
                "hull", {"body": _c(205, 25, 20), "cap": _c(245, 245, 240), "label": _c(250, 220, 60)},
@@ -149,8 +153,7 @@ OBJECTS: tuple[ObjectType, ...] = (
                               "bells": _c(200, 200, 205), "hands": _c(20, 20, 20)},
                shape="irregular", colour="red", material="metal"),
     ObjectType("lemon", "レモン", "obstacle", (0.09, 0.06, 0.06), 0.10, 0.6, "hull",
-               {"peel": _c(245, 225, 40)}, rolls=True,
-               shape="sphere", colour="yellow", material=""),
+               {"peel": _c(245, 225, 40)}, shape="sphere", colour="yellow", material=""),
     ObjectType("desk_lamp", "デスクライト", "obstacle", (0.16, 0.12, 0.32), 0.80, 0.7,
                "primitives", {"base": _c(35, 35, 40), "arm": _c(200, 200, 205),
                               "shade": _c(235, 180, 40), "bulb": _c(255, 250, 210)},
@@ -175,8 +178,7 @@ OBJECTS: tuple[ObjectType, ...] = (
                shape="cylinder", colour="brown", material="wooden"),
     ObjectType("flashlight", "懐中電灯", "obstacle", (0.16, 0.045, 0.045), 0.20, 0.6, "hull",
                {"body": _c(40, 40, 45), "head": _c(200, 200, 205), "lens": _c(240, 240, 200),
-                "switch": _c(210, 60, 40)}, rolls=True,
-               shape="lying_cylinder", colour="black", material="metal"),
+                "switch": _c(210, 60, 40)}, shape="lying_cylinder", colour="black", material="metal"),
     ObjectType("toy_robot", "おもちゃのロボット", "obstacle", (0.10, 0.06, 0.16), 0.20, 0.6,
                "primitives", {"body": _c(170, 175, 185), "head": _c(190, 195, 205),
                               "eyes": _c(40, 200, 255), "limbs": _c(220, 70, 50)},
@@ -204,8 +206,7 @@ OBJECTS: tuple[ObjectType, ...] = (
                {"body": _c(200, 25, 35), "top": _c(200, 200, 205), "band": _c(245, 245, 245)},
                shape="cylinder", colour="red", material="metal"),
     ObjectType("tennis_ball", "テニスボール", "target", (0.067, 0.067, 0.067), 0.058, 0.8, "hull",
-               {"felt": _c(205, 230, 50), "seam": _c(245, 245, 240)}, rolls=True,
-               shape="sphere", colour="yellow", material=""),
+               {"felt": _c(205, 230, 50), "seam": _c(245, 245, 240)}, shape="sphere", colour="yellow", material=""),
     ObjectType("coffee_mug", "マグカップ", "target", (0.12, 0.085, 0.10), 0.30, 0.6, "primitives",
                {"body": _c(40, 110, 70), "inside": _c(235, 230, 220), "handle": _c(40, 110, 70)},
                shape="irregular", colour="green", material="ceramic"),
@@ -213,8 +214,7 @@ OBJECTS: tuple[ObjectType, ...] = (
                {"carton": _c(250, 250, 250), "label": _c(40, 120, 210), "cap": _c(240, 200, 40)},
                shape="box", colour="white", material=""),
     ObjectType("orange", "オレンジ", "target", (0.075, 0.075, 0.072), 0.15, 0.7, "hull",
-               {"peel": _c(245, 140, 20), "stem": _c(80, 110, 40)}, rolls=True,
-               shape="sphere", colour="", material=""),
+               {"peel": _c(245, 140, 20), "stem": _c(80, 110, 40)}, shape="sphere", colour="", material=""),
     ObjectType("tv_remote", "テレビのリモコン", "target", (0.05, 0.17, 0.025), 0.12, 0.6, "hull",
                {"body": _c(35, 35, 40), "buttons": _c(200, 200, 205), "power": _c(220, 40, 40)},
                shape="box", colour="black", material="plastic"),
