@@ -130,10 +130,13 @@ def shard_name(shard: int) -> str:
 
 
 def provenance() -> dict[str, str]:
-    """Package versions and the git revision, recorded in every shard."""
+    """Package versions and the git revision, recorded in every shard (``-dirty`` appended when the
+    tracked files differ from that revision: the data was then made by code no commit holds)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip()
     try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).resolve().parent, timeout=10).stdout.strip() or "unknown"
+        rev = git("rev-parse", "HEAD") + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
     except (OSError, subprocess.SubprocessError):
         rev = "unknown"
     return {**fingerprint(), "python": sys.version.split()[0], "git_revision": rev}

@@ -67,7 +67,9 @@ def rebuild(data: DatasetDir, index: int) -> tuple[Scene, EpisodeRecord, Generat
     """Episode ``index``'s scene set to the stored settled state, the stored episode, the config,
     and whether settling the rebuilt scene reproduced that state exactly."""
     episode = data.record(index)
-    config = config_from_dict(data.manifest["config"])
+    made_with = data.manifest["config"]
+    # A dataset made before settling could stop at rest simulated the whole settle.
+    config = config_from_dict({**made_with, "motion": {"stop_at_rest": False, **made_with.get("motion", {})}})
     scene = sample_scene(episode_rng(data.seed, index), config.scene)
     stored = np.asarray(episode.initial_qpos, float)
     same_state = bool(np.array_equal(scene.settled_qpos, stored))

@@ -104,6 +104,14 @@ class ContactRecorder:
     target, hand or forearm with anything, and between two obstacles. An
     obstacle resting on the destination is support, not an event. Call
     `record` after every physics step of ``timestep`` seconds.
+
+    A step only copies its recorded contact rows (pair code, normal force, point);
+    `events` merges them, pair by pair, in one pass at the end. The merge is the
+    per-step rule exactly: a pair's contact joins its open event when it comes at
+    most ``MERGE_GAP + 1`` steps after the event's last one (an event is closed at
+    the first step more than `MERGE_GAP` steps after its last contact, after that
+    step's contacts were taken), and an event's impulse is its normal forces times
+    the timestep added up in step and contact order, so the sums are the same floats.
     """
 
     def __init__(self, geom_instance: np.ndarray, timestep: float) -> None:
@@ -117,47 +125,51 @@ class ContactRecorder:
         self._target = (lo != hi) & (((lo == TARGET_ID) & (hi > TARGET_ID)) |
                                      ((hi == TARGET_ID) & (lo == DESTINATION_ID)))
         self._dt = float(timestep)
-        self._open: dict[tuple[int, int], list] = {}
-        self._closed: list[ContactEvent] = []
+        self._steps: list[np.ndarray] = []
+        self._codes: list[np.ndarray] = []
+        self._force: list[np.ndarray] = []
+        self._pos: list[np.ndarray] = []
 
-    def record(self, step: int, data) -> bool:
-        """Take this step's contacts; returns whether the target touches anything but the robot."""
+    def record(self, step: int, data, touching: bool = True) -> bool:
+        """Take this step's contacts; returns whether the target touches anything but the robot
+        (only computed when ``touching`` asks for it: False otherwise)."""
         n = data.ncon
-        touching = False
-        if n:
-            geom = data.contact.geom[:n]
-            codes = self._code[geom[:, 0], geom[:, 1]]
-            rows = np.flatnonzero(codes)
-            if len(rows):
-                force = data.efc_force[data.contact.efc_address[rows]]
-                pos = data.contact.pos[rows]
-                for k, code in enumerate(codes[rows].tolist()):
-                    self._touch((code >> 8, code & 255), step, float(force[k]), pos[k])
-            touching = bool(self._target[geom[:, 0], geom[:, 1]].any())
-        if self._open:
-            self._close_stale(step)
-        return touching
-
-    def _touch(self, pair: tuple[int, int], step: int, force: float, pos: np.ndarray) -> None:
-        # One call per contact point: the peak is one point's, the impulse sums all of them
-        # (the pair's total normal force) over the event's steps.
-        event = self._open.get(pair)
-        if event is None:
-            self._open[pair] = [step, step, force, tuple(float(x) for x in pos), force * self._dt]
-            return
-        event[1] = step
-        event[4] += force * self._dt
-        if force > event[2]:
-            event[2], event[3] = force, tuple(float(x) for x in pos)
-
-    def _close_stale(self, step: int) -> None:
-        for pair in [p for p, e in self._open.items() if step - e[1] > MERGE_GAP]:
-            self._closed.append(ContactEvent(*pair, *self._open.pop(pair)))
+        if not n:
+            return False
+        contact = data.contact
+        geom = contact.geom[:n]
+        codes = self._code[geom[:, 0], geom[:, 1]]
+        if codes.any():
+            rows = codes.nonzero()[0]
+            self._steps.append(np.full(len(rows), step, np.int64))
+            self._codes.append(codes[rows])
+            self._force.append(data.efc_force[contact.efc_address[rows]])
+            self._pos.append(contact.pos[rows])
+        return touching and bool(self._target[geom[:, 0], geom[:, 1]].any())
 
     def events(self) -> list[ContactEvent]:
         """All events so far (open ones end at their last contact), by onset then pair."""
-        pending = [ContactEvent(*p, *e) for p, e in self._open.items()]
-        return sorted(self._closed + pending, key=lambda e: (e.onset, e.a, e.b))
+        if not self._steps:
+            return []
+        steps, codes = np.concatenate(self._steps), np.concatenate(self._codes)
+        force, pos = np.concatenate(self._force), np.concatenate(self._pos)
+        order = np.argsort(codes, kind="stable")  # pair by pair, each in step and contact order
+        steps, codes, force, pos = steps[order], codes[order], force[order], pos[order]
+        new = np.flatnonzero((np.diff(codes) != 0) | (np.diff(steps) > MERGE_GAP + 1)) + 1
+        bounds = np.concatenate([[0], new, [len(codes)]]).tolist()
+        impulse = force * self._dt
+        out = []
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            code = int(codes[a])
+            peak = a + int(np.argmax(force[a:b]))  # the first of equal peaks, as the running maximum kept
+            out.append(ContactEvent(code >> 8, code & 255, int(steps[a]), int(steps[b - 1]), float(force[peak]),
+                                    tuple(float(x) for x in pos[peak]), _running_sum(impulse[a:b])))
+        return sorted(out, key=lambda e: (e.onset, e.a, e.b))
+
+
+def _running_sum(values: np.ndarray) -> float:
+    """``values`` added one after the other, left to right (not numpy's pairwise sum)."""
+    return float(np.add.accumulate(values)[-1])
 
 
 class PoseTracker:
@@ -175,7 +187,8 @@ class PoseTracker:
         self.ids = list(ids)
         self.shapes = list(shapes)
         self.surface_z = np.asarray(surface_z, float)
-        self._bodies = np.asarray(bodies, np.int64)
+        self.bodies = np.asarray(bodies, np.int64)
+        """The MuJoCo body ids, in ``ids`` order (what is sampled)."""
         self._first = dict.fromkeys(self.ids, 0)
         self._steps: list[int] = []
         self._pos: list[np.ndarray] = []
@@ -190,8 +203,8 @@ class PoseTracker:
         if self._steps and self._steps[-1] == step:
             return
         self._steps.append(step)
-        self._pos.append(data.xipos[self._bodies])
-        self._rot.append(data.xmat[self._bodies])
+        self._pos.append(data.xipos[self.bodies])
+        self._rot.append(data.xmat[self.bodies])
 
     def start(self, instance_id: int) -> None:
         """Measure ``instance_id``'s changes from the latest sample on."""

@@ -10,7 +10,8 @@ Order of events (everything random comes from the episode's generator):
    there is collision-free by construction, so it is not simulated;
 4. move in along the approach direction; on the first contact of the target,
    hand or forearm with anything, or at the release height, stop and open the
-   grasp; retract the hand; let the scene settle;
+   grasp; retract the hand; let the scene settle (until every object has been
+   at rest for a while, `REST_SAMPLES`, or ``settle_seconds`` have passed);
 5. merge contacts into events, derive outcomes, write captions.
 
 A physics glitch (NaN, exploding velocities, deep penetration at the start)
@@ -45,6 +46,25 @@ rolling at 5 m/s spins at 150 rad/s."""
 MAX_START_PENETRATION = 0.005
 """Deeper overlap (m) than this when the hand arrives means a broken start."""
 
+REST_SPEED = 0.005
+"""An object whose centre of mass moves slower than this (m/s) is at rest. Sustained over
+`REST_SAMPLES`, it is far below what an outcome needs: in the at most 0.7 s of settling
+left it would move 3.5 mm, against the 2 cm of `bila_sim.episode.events.PUSH_DISTANCE`
+and the 5 cm of rolling (and friction slows it down). A ball rolling at 5 mm/s turns at
+0.1-0.3 rad/s, above `REST_SPIN`, so it is never taken for resting."""
+
+REST_SPIN = 0.05
+"""An object turning slower than this (rad/s) is at rest: in 0.7 s it turns 2 degrees,
+against 45 degrees of tipping over or rolling about its axis. Resting objects measure
+about 0.001-0.003 rad/s (the solver's soft contacts)."""
+
+REST_SAMPLES = 5
+"""Consecutive pose samples (`TRACK_EVERY` steps apart: 0.1 s) at which every object (the
+obstacles and the target) must be at rest, after the hand has retracted, for the
+simulation to stop. One sample is not enough: a bouncing object is still at the top
+of its bounce and a tipping one at its balance point, but neither stays still for
+0.1 s (a bounce of 1 mm lasts 30 ms; a tip away from balance speeds up within 0.1 s)."""
+
 
 @dataclass(frozen=True)
 class MotionOptions:
@@ -52,7 +72,7 @@ class MotionOptions:
 
     The hand moves along the approach direction to the release pose (the target's
     bottom ``release_height`` above the surface), then back by ``retract_distance``;
-    the scene then settles for ``settle_seconds``."""
+    the scene then settles for ``settle_seconds``, or less with ``stop_at_rest``."""
 
     approach_speed: float = 0.4
     clearance: float = 0.03
@@ -64,6 +84,11 @@ class MotionOptions:
     release_on_contact: bool = True
     """Open the grasp at the target's first contact (default), or only at the release
     pose, driving the target through whatever is in the way."""
+    stop_at_rest: bool = True
+    """End the settling early once every object is at rest (`REST_SPEED`, `REST_SPIN`,
+    `REST_SAMPLES`): nothing would happen in the steps left (`benchmarks/gen_rest.py` compares
+    the outcomes and captions both ways). False simulates the whole ``settle_seconds``, as
+    every dataset made before this option did."""
 
     def __post_init__(self) -> None:
         for name in ("approach_speed", "retract_speed"):
@@ -184,28 +209,31 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
     retract = int(np.ceil(motion.retract_distance / motion.retract_speed / dt))
     settle = int(np.ceil(motion.settle_seconds / dt))
     release_step = -1
+    rest = _RestWatch(d, tracker.bodies) if motion.stop_at_rest else None
     # The arm executes its plan blindly (that is why it must predict): the hand
     # moves on to the release pose whatever it meets; the grasp opens on the
     # target's first contact, or at the release pose; then the hand retracts.
+    hands = _hand_path(hand_start, direction, travel, approach, retract, dt, motion)
     for step in range(approach + retract + settle):
-        if step <= approach:
-            hand = hand_start + min(step * dt * motion.approach_speed, travel) * direction
-        elif step <= approach + retract:
-            hand = hand_start + (travel - (step - approach) * dt * motion.retract_speed) * direction
-        scene.move_hand(hand)
+        if step <= approach + retract:  # then the hand stays where it retracted to
+            scene.move_hand(hands[step])
         mujoco.mj_step(m, d)
-        touching = recorder.record(step, d)
-        if release_step < 0 and (step >= approach or (touching and motion.release_on_contact)):
+        touching = recorder.record(step, d, release_step < 0 and motion.release_on_contact)
+        if release_step < 0 and (step >= approach or touching):
             release_step = step
             d.eq_active[m.equality("grasp").id] = 0
             # The target's own outcomes are measured from where it was let go.
             tracker.sample(step, d)
             tracker.start(TARGET_ID)
+        at_rest = False
         if step % TRACK_EVERY == 0:
             _check_glitch(d)
             tracker.sample(step, d)
+            at_rest = rest is not None and rest.still(step > approach + retract)
         if observer is not None:
             observer(step)
+        if at_rest:
+            break
     _check_glitch(d)
     tracker.sample(step, d)
     events = recorder.events()
@@ -214,6 +242,17 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
     outcomes = derive_outcomes(events, tracker, contacts)
     first_hit = next((o.step for o in outcomes if o.kind == "hit"), -1)
     return ActionResult(events, outcomes, first_hit, step + 1, release_step)
+
+
+def _hand_path(hand_start: np.ndarray, direction: np.ndarray, travel: float, approach: int, retract: int,
+               dt: float, motion: MotionOptions) -> np.ndarray:
+    """The hand's position (approach + retract + 1, 3) at every step until it has retracted: in along
+    ``direction`` at the approach speed up to ``travel``, then back at the retract speed (the same
+    floating-point operations per step as computing each step's position on its own)."""
+    steps = np.arange(approach + retract + 1, dtype=np.float64)
+    along = np.where(steps <= approach, np.minimum(steps * dt * motion.approach_speed, travel),
+                     travel - (steps - approach) * dt * motion.retract_speed)
+    return hand_start + along[:, None] * direction
 
 
 def _teleport(scene: Scene, hand_pos: np.ndarray, hand_q: np.ndarray) -> None:
@@ -228,13 +267,34 @@ def _teleport(scene: Scene, hand_pos: np.ndarray, hand_q: np.ndarray) -> None:
     mujoco.mj_forward(scene.model, d)
 
 
+class _RestWatch:
+    """Counts the consecutive pose samples at which every tracked object is at rest."""
+
+    def __init__(self, d: mujoco.MjData, bodies: np.ndarray) -> None:
+        self._d = d
+        self._bodies = bodies
+        self._calm = 0
+
+    def still(self, counting: bool) -> bool:
+        """Take this sample (counted only when ``counting``: the hand has retracted); whether the
+        objects have now been at rest for `REST_SAMPLES` samples in a row."""
+        if not counting:
+            return False
+        vel = self._d.cvel[self._bodies]  # (rotation, translation) about each centre of mass
+        calm = bool(np.all(np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:]) < REST_SPEED ** 2) and
+                    np.all(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]) < REST_SPIN ** 2))
+        self._calm = self._calm + 1 if calm else 0
+        return self._calm >= REST_SAMPLES
+
+
 def _check_glitch(d: mujoco.MjData) -> None:
-    if not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+    qvel = d.qvel
+    if not (np.isfinite(d.qpos).all() and np.isfinite(qvel).all()):
         raise EpisodeRejected("nan", "the state became NaN")
-    if np.abs(d.qvel).max(initial=0.0) > MAX_SPIN or np.abs(d.cvel[:, 3:]).max(initial=0.0) > MAX_SPEED:
+    if np.abs(qvel).max(initial=0.0) > MAX_SPIN or np.abs(d.cvel[:, 3:]).max(initial=0.0) > MAX_SPEED:
         raise EpisodeRejected("exploded", "a body moved faster than physically plausible")
-    if warnings := physics.collision_warnings(d):
-        raise EpisodeRejected("warning", ", ".join(warnings))
+    if d.warning.number.any():  # names only when there are some (the check runs every TRACK_EVERY steps)
+        raise EpisodeRejected("warning", ", ".join(physics.collision_warnings(d)))
 
 
 def _tracker(scene: Scene, target_z: float) -> PoseTracker:

@@ -7,6 +7,7 @@ smoke tests, the scenes and the episodes all simulate the same world.
 from __future__ import annotations
 
 import mujoco
+import numpy as np
 
 TIMESTEP = 0.002
 """Seconds per physics step: small enough for 2-cm objects, 500 steps per second."""
@@ -58,8 +59,5 @@ def new_spec(model_name: str) -> mujoco.MjSpec:
 
 def collision_warnings(data: mujoco.MjData) -> list[str]:
     """Names of the MuJoCo warnings raised so far in ``data`` (empty when all is well)."""
-    return [
-        mujoco.mjtWarning(i).name
-        for i in range(len(data.warning))
-        if data.warning[i].number > 0
-    ]
+    # One array read: asking each of the eight warnings in turn costs more than a physics step.
+    return [mujoco.mjtWarning(int(i)).name for i in np.flatnonzero(data.warning.number)]

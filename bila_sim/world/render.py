@@ -3,7 +3,10 @@
 Why not ``mujoco.Renderer``: it creates a GL context per model, and a scene is
 a new model every episode. Here one GL context lives for the whole process
 (created on first use, never at import) and each `Renderer` only uploads its
-model's meshes and textures into it. Headless machines select the backend with
+model's meshes and textures into it. Likewise one abstract scene (`MjvScene`, the
+list of geoms to draw) serves every model without skins or flexes: its buffer of
+`MAX_GEOMS` geoms is rewritten by each frame, and allocating it took about 4 ms,
+a tenth of an episode's three renders. Headless machines select the backend with
 ``MUJOCO_GL=egl`` (Mesa's llvmpipe on a CPU), set before mujoco is imported.
 """
 
@@ -19,6 +22,10 @@ from bila_sim.errors import BilaError
 from bila_sim.world.physics import COLLISION_GROUP, OFFSCREEN_SIZE
 
 _GL_CONTEXT = None
+_SHARED_SCENE: mujoco.MjvScene | None = None
+
+MAX_GEOMS = 2000
+"""Geoms an abstract scene holds: far more than a scene draws (up to about 70)."""
 
 
 HEADLESS_HINT = ("set MUJOCO_GL=egl before Python starts (the Makefile and tests do) "
@@ -48,6 +55,18 @@ def gl_context():
     return _GL_CONTEXT
 
 
+def _abstract_scene(model: mujoco.MjModel) -> mujoco.MjvScene:
+    """The process's shared `MjvScene`, or a scene of its own for a model with skins or flexes
+    (whose vertex buffers are sized for that model). Every `mjv_updateScene` rewrites the geoms,
+    lights and cameras a frame draws, so what an earlier model left there is never drawn."""
+    global _SHARED_SCENE
+    if model.nskin or model.nflex:
+        return mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
+    if _SHARED_SCENE is None:
+        _SHARED_SCENE = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
+    return _SHARED_SCENE
+
+
 class Renderer:
     """Renders one model's cameras at a fixed image size.
 
@@ -68,7 +87,7 @@ class Renderer:
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
-        self._scene = mujoco.MjvScene(model, maxgeom=2000)
+        self._scene = _abstract_scene(model)
         self._option = mujoco.MjvOption()
         self._option.geomgroup[COLLISION_GROUP] = 0
         self._camera = mujoco.MjvCamera()

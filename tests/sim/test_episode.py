@@ -5,12 +5,15 @@ path and checks the outcome kinds, their subjects, their order in time and their
 with the contact that shows each cause, as a person would say what happened.
 """
 
+from types import SimpleNamespace
+
 import mujoco
 import numpy as np
 import pytest
 
+from bila_sim.episode.events import MERGE_GAP, ContactRecorder
 from bila_sim.episode.policy import GeometricAttention, PlacementPolicy, Plan
-from bila_sim.episode.run import MotionOptions, act, approach_path
+from bila_sim.episode.run import REST_SPEED, REST_SPIN, MotionOptions, act, approach_path
 from bila_sim.facts import DESTINATION_ID, FIRST_OBSTACLE_ID, STATES, TARGET_ID
 from bila_sim.world.scene import SceneOptions, make_scene, sample_scene
 
@@ -37,11 +40,11 @@ def _plan(scene, x: float, y: float) -> Plan:
                 np.zeros((scene.options.image_size,) * 2, np.uint8))
 
 
-def _sweep(scene, x0: float, x1: float, y: float, height: float):
+def _sweep(scene, x0: float, x1: float, y: float, height: float, motion: MotionOptions = PUSH):
     """Drive the target along x from ``x0`` to ``x1`` at ``height`` above the surface."""
     z = scene.surfaces[0].center[2] + height
     path = (np.array([x0, y, z]), np.array([x1, y, z]))
-    return act(scene, _plan(scene, x1, y), PUSH, path=path)
+    return act(scene, _plan(scene, x1, y), motion, path=path)
 
 
 def _named(result, scene) -> list[tuple[str, str, str]]:
@@ -115,7 +118,9 @@ def test_contact_events_store_their_impulse():
     scene = make_scene(0, destination="desk", target="milk_carton", obstacles=("tissue_box",))
     c = scene.surfaces[0].center
     _move_obstacle(scene, "tissue_box", c[0], c[1])
-    result = _sweep(scene, c[0] - 0.2, c[0] + 0.02, c[1], 0.01)
+    # The whole settle: the longer the carton stands, the less its landing weighs in the impulse.
+    whole_settle = MotionOptions(release_on_contact=False, stop_at_rest=False)
+    result = _sweep(scene, c[0] - 0.2, c[0] + 0.02, c[1], 0.01, whole_settle)
     dt = scene.model.opt.timestep
     for e in result.events:
         # the pair's normal force over all its steps: at least its peak for one step
@@ -302,3 +307,73 @@ def test_random_episodes_with_spheres_never_tip_them_over():
         moved += [o.kind for o in result.outcomes if o.kind in STATES and o.subject in spheres]
         scene.close()
     assert "rolls" in moved and "falls_off" in moved
+
+
+def _resting(scene) -> bool:
+    """Whether every obstacle and the target move slower than the rest thresholds now."""
+    bodies = [scene.model.body(i.body).id for i in scene.instances if i.role in ("obstacle", "target")]
+    vel = scene.data.cvel[bodies]
+    return bool(np.all(np.linalg.norm(vel[:, 3:], axis=1) < REST_SPEED)
+                and np.all(np.linalg.norm(vel[:, :3], axis=1) < REST_SPIN))
+
+
+def test_the_settling_stops_once_everything_rests_and_nothing_else_changes():
+    """A can let go in empty space stands still well before the 0.7 s of settling are over:
+    the early stop ends there, at rest, with the outcomes and contacts of the whole settle
+    (the can's resting contact with the desk just ends earlier)."""
+    scene = make_scene(0, destination="desk", target="soda_can", obstacles=("apple",))
+    surface = scene.surfaces[0]
+    _move_obstacle(scene, "apple", surface.center[0] + 0.25, surface.center[1])
+    plan = _plan(scene, surface.center[0] - 0.2, surface.center[1])
+    whole = act(scene, plan, MotionOptions(stop_at_rest=False))
+    early = act(scene, plan, MOTION)
+    assert _resting(scene)
+    settle = int(np.ceil(MOTION.settle_seconds / scene.model.opt.timestep))
+    assert early.steps < whole.steps - settle / 2
+    assert early.outcomes == whole.outcomes == [] and early.release_step == whole.release_step
+    assert [(e.a, e.b, e.onset) for e in early.events] == [(e.a, e.b, e.onset) for e in whole.events]
+    assert all(e.offset < early.steps for e in early.events)
+    scene.close()
+
+
+def test_a_rolling_ball_is_not_cut_off():
+    """The pushed apple rolls on after the hand has stopped: the simulation goes on until it
+    rests, so it ends where the whole settle leaves it (within what `REST_SPEED` allows)."""
+    scene = make_scene(0, destination="desk", target="milk_carton", obstacles=("apple",))
+    c = scene.surfaces[0].center
+    _move_obstacle(scene, "apple", c[0], c[1])
+    z = c[2] + 0.02
+    path = (np.array([c[0] - 0.15, c[1], z]), np.array([c[0] + 0.05, c[1], z]))
+    apple = scene.model.body(scene.instance("apple").body).id
+    whole = act(scene, _plan(scene, c[0] + 0.05, c[1]), MotionOptions(release_on_contact=False, stop_at_rest=False),
+                path=path)
+    at_end = scene.data.xipos[apple].copy()
+    early = act(scene, _plan(scene, c[0] + 0.05, c[1]), PUSH, path=path)
+    assert _resting(scene)
+    assert early.outcomes == whole.outcomes and ("rolls", "apple", "-") in _named(early, scene)
+    assert np.linalg.norm(scene.data.xipos[apple] - at_end) < REST_SPEED * MOTION.settle_seconds
+    scene.close()
+
+
+def test_contact_events_merge_gaps_as_the_step_by_step_rule_did():
+    """Contacts of one pair at most MERGE_GAP + 1 steps apart are one event (the per-step rule
+    closed an event only after a step with no contact more than MERGE_GAP steps after its last),
+    and an event's impulse is its forces times the timestep, added in order."""
+    geom_instance = np.array([0, TARGET_ID, FIRST_OBSTACLE_ID], np.uint8)
+    recorder = ContactRecorder(geom_instance, 0.002)
+    touching_steps = [0, 1, 1 + MERGE_GAP + 1, 40, 40 + MERGE_GAP + 2]
+    forces = [1.0, 3.0, 2.0, 0.5, 0.25]
+    for step in range(60):
+        hit = step in touching_steps
+        force = forces[touching_steps.index(step)] if hit else 0.0
+        data = SimpleNamespace(
+            ncon=1 if hit else 0, efc_force=np.array([force]),
+            contact=SimpleNamespace(geom=np.array([[1, 2]]), efc_address=np.array([0]),
+                                    pos=np.array([[0.1 * step, 0.0, 0.0]])))
+        assert recorder.record(step, data) is hit
+    events = recorder.events()
+    assert [(e.a, e.b, e.onset, e.offset) for e in events] == [
+        (TARGET_ID, FIRST_OBSTACLE_ID, 0, 1 + MERGE_GAP + 1), (TARGET_ID, FIRST_OBSTACLE_ID, 40, 40),
+        (TARGET_ID, FIRST_OBSTACLE_ID, 40 + MERGE_GAP + 2, 40 + MERGE_GAP + 2)]
+    assert events[0].peak_force == 3.0 and events[0].location == (0.1, 0.0, 0.0)
+    assert events[0].impulse == (1.0 * 0.002 + 3.0 * 0.002) + 2.0 * 0.002
