@@ -4,7 +4,9 @@ The models read bila_sim's HDF5 shards as `bila_sim.EpisodeRecord`s (through
 `bila_sim.DatasetDir` and `bila_sim.data.ShardReader`). Images are resized once to `IMAGE_SIZE` (112 px: small
 CNNs trained from scratch on 2 CPU cores) and kept in memory as uint8 / float16;
 the resized arrays of a dataset are cached next to it (``.cache/``), keyed by
-the manifest's checksums, so a second run does not decode the shards again.
+the manifest's checksums and the episodes, so a second run does not decode the shards
+again; a cache of more episodes serves any subset of them (the CAM's run decodes every
+episode, and the captioners' splits and evaluation read its cache, not the shards).
 
 Inputs per episode: destination RGB-D (4 channels: RGB / 255 and depth in metres
 / `DEPTH_RANGE`), the placement map, the target's RGB-D, the pixel boxes of the
@@ -185,25 +187,27 @@ def as_arrays(inputs: dict[str, np.ndarray], index: int = 0) -> EpisodeArrays:
 def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: int = IMAGE_SIZE,
                 progress: bool = True, cache: bool = True) -> EpisodeArrays:
     """Model inputs of episodes ``indices`` (default: all), from the cache when it is current
-    (``cache=False``: decode without reading or writing it, for a single episode)."""
+    (``cache=False``: decode without reading or writing it, for a single episode).
+
+    A cache of exactly these episodes is read first; else the smallest current cache that
+    holds them all, whose rows are taken in its order (the shards' order, the order a
+    decoding of these episodes gives: the same arrays); else they are decoded, and cached.
+    """
     data = DatasetDir(data_dir)
     wanted = None if indices is None else set(int(k) for k in indices)
-    key = hashlib.sha256(json.dumps([CACHE_VERSION, data.manifest["splits_sha256"],
-                                     [s["sha256"] for s in data.manifest["shards"]], size,
-                                     sorted(wanted) if wanted is not None else None]).encode()).hexdigest()[:16]
-    path = data.path / ".cache" / f"arrays-{size}-{key}.npz"
-    meta_path = path.with_suffix(".json")
-    if cache and path.exists() and meta_path.exists():
-        with np.load(path) as z:
-            arrays = {k: z[k] for k in z.files}
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    folder = data.path / ".cache"
+    path = folder / f"arrays-{size}-{_cache_key(data, size, wanted)}.npz"
+    source = None if not cache else path if path.exists() else _covering_cache(data, size, wanted)
+    if source is not None and source.with_suffix(".json").exists():
+        arrays, meta = _read_cache(source, wanted if source != path else None)
     else:
         arrays, meta = _decode(data, wanted, size, progress)
         if cache:  # through files of this process's own: processes that decode at once do not clash
-            path.parent.mkdir(exist_ok=True)
+            folder.mkdir(exist_ok=True)
             tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
             np.savez(tmp, **arrays)
             tmp.replace(path)
+            meta_path = path.with_suffix(".json")
             tmp_meta = meta_path.with_name(f"{meta_path.name}.{os.getpid()}.tmp")
             tmp_meta.write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
             tmp_meta.replace(meta_path)
@@ -213,6 +217,47 @@ def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: in
         {int(k): v for k, v in meta["captions"].items()},
         {int(k): [Outcome(*o) for o in v] for k, v in meta["outcomes"].items()},
         {int(k): {int(i): n for i, n in v.items()} for k, v in meta["names"].items()})
+
+
+def _cache_key(data: DatasetDir, size: int, wanted: set[int] | None) -> str:
+    """The name of the cache of episodes ``wanted`` (None: all) of this version of the dataset at ``size``."""
+    return hashlib.sha256(json.dumps([CACHE_VERSION, data.manifest["splits_sha256"],
+                                      [s["sha256"] for s in data.manifest["shards"]], size,
+                                      sorted(wanted) if wanted is not None else None]).encode()).hexdigest()[:16]
+
+
+def _covering_cache(data: DatasetDir, size: int, wanted: set[int] | None) -> Path | None:
+    """The smallest cache of this dataset version that holds every episode of ``wanted``, or None.
+
+    A file is current when its name is the key of the episodes it holds (or of all episodes,
+    for a cache made without ``indices``): that checks the cache version, the manifest's
+    checksums and the size as an exact hit does.
+    """
+    if wanted is None or not (data.path / ".cache").is_dir():
+        return None
+    best: tuple[int, Path] | None = None
+    for candidate in sorted((data.path / ".cache").glob(f"arrays-{size}-*.npz")):
+        if candidate.name.endswith(".tmp.npz"):
+            continue
+        with np.load(candidate) as z:  # an npz reads one member at a time: the index alone is cheap
+            held = {int(k) for k in z["index"]}
+        current = candidate.stem.rsplit("-", 1)[-1] in (_cache_key(data, size, held), _cache_key(data, size, None))
+        if current and wanted <= held and (best is None or len(held) < best[0]):
+            best = (len(held), candidate)
+    return best[1] if best else None
+
+
+def _read_cache(path: Path, wanted: set[int] | None) -> tuple[dict, dict]:
+    """A cache file's arrays and metadata, only the episodes of ``wanted`` (None: all it holds)."""
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+    if wanted is None:
+        return arrays, meta
+    rows = np.flatnonzero(np.isin(arrays["index"], sorted(wanted)))
+    keep = {str(int(k)) for k in arrays["index"][rows]}
+    return ({k: v[rows] for k, v in arrays.items()},
+            {part: {k: v for k, v in values.items() if k in keep} for part, values in meta.items()})
 
 
 def _decode(data: DatasetDir, wanted: set[int] | None, size: int, progress: bool) -> tuple[dict, dict]:

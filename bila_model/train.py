@@ -90,6 +90,7 @@ from bila_model.models import (
     check_method,
     encode_batch,
 )
+from bila_model.models.nnfcm import Encoded
 from bila_model.runs import (
     cpu_state,
     finished_run,
@@ -443,15 +444,21 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
 @torch.no_grad()
 def build_datastore(model: CaptionModel, data: CaptionData, batch_size: int = 32) -> Datastore:
     """Keys: z_t of every gold prefix of every training reference (teacher-forced, eval mode);
-    values: the gold next token. Built once per run, saved with it."""
+    values: the gold next token. Built once per run, saved with it.
+
+    The episodes of a batch are encoded once for all their references (again only where a
+    reference's rows are fewer, when episodes have fewer references): the encoder does not
+    read the caption, so this is the same computation on the same rows, the same bits."""
     builder = DatastoreBuilder(model.config.vocab_size, model.config.d_model)
     device = module_device(model)  # in fp32 on the model's device, like decoding
     for r in batches(len(data.index), batch_size, None):
+        encoded: tuple[np.ndarray, Encoded] | None = None
         for ref in range(max(len(data.tokens[i]) for i in r)):
             rows = np.array([i for i in r if ref < len(data.tokens[i])])
             batch = to_device(captioner_batch(data, rows, [ref] * len(rows)), device)
-            enc = encode_batch(model, batch)
-            _, z = model.decode(enc, batch["tokens"][:, :-1])
+            if encoded is None or not np.array_equal(encoded[0], rows):
+                encoded = rows, encode_batch(model, batch)
+            _, z = model.decode(encoded[1], batch["tokens"][:, :-1])
             gold = batch["tokens"][:, 1:]
             keep = gold != PAD
             builder.add(z[keep], gold[keep])

@@ -67,3 +67,37 @@ def test_arrays_hold_outcomes_and_read_back_the_same_from_the_cache(tiny_data, t
         inputs = record_inputs(record)
         assert np.array_equal(cached.rgbd[row], inputs["rgbd"]) and np.array_equal(cached.boxes[row], inputs["boxes"])
     assert any(cached.outcomes[k] for k in indices)
+
+
+def test_a_cache_of_more_episodes_serves_a_subset_with_the_arrays_of_decoding_it(tiny_data, tmp_path, monkeypatch):
+    """The captioners' splits are read from the CAM's cache of every episode: the same arrays, rows and
+    metadata as decoding those episodes alone, without decoding; a cache of another dataset version is
+    not read."""
+    copy = tmp_path / "data"
+    shutil.copytree(tiny_data, copy, ignore=shutil.ignore_patterns(".cache"))
+    splits = DatasetDir(copy).splits()
+    every = sorted(set().union(*splits["cam"].values()))
+    subset = sorted(splits["caption"]["train"])[::-1]  # any order asked: rows come in the shards' order
+    assert set(subset) < set(every)
+    alone = load_arrays(copy, subset, progress=False, cache=False)
+    load_arrays(copy, every, progress=False)
+    monkeypatch.setattr(model_data, "_decode", lambda *args: pytest.fail("decoded: the covering cache was not read"))
+    served = load_arrays(copy, subset, progress=False)
+    assert len(list((copy / ".cache").glob("arrays-*.npz"))) == 1  # served, not written again
+    for name in ("index", "rgbd", "placement", "target", "boxes", "box_mask", "segmentation", "obstacle_ids",
+                 "collision"):
+        ours, theirs = getattr(served, name), getattr(alone, name)
+        assert ours.dtype == theirs.dtype and ours.flags.c_contiguous and np.array_equal(ours, theirs), name
+    assert served.captions == alone.captions and served.outcomes == alone.outcomes and served.names == alone.names
+    for stale in (copy / ".cache").glob("arrays-*"):  # a cache whose name is not its episodes' key is not current
+        stale.rename(stale.with_name(f"arrays-{IMAGE_SIZE}-0123456789abcdef{stale.suffix}"))
+
+    class Decoded(Exception):
+        pass
+
+    def decode(*args):
+        raise Decoded
+
+    monkeypatch.setattr(model_data, "_decode", decode)
+    with pytest.raises(Decoded):
+        load_arrays(copy, subset, progress=False)

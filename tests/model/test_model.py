@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from bila_model.data import BOS, EOS, PAD, Vocabulary, caption_data, captioner_batch, load_arrays
+from bila_model.data import BOS, EOS, PAD, CaptionData, Vocabulary, caption_data, captioner_batch, load_arrays
 from bila_model.evaluate import evaluate
-from bila_model.models import build_captioner, check_method, encode_batch
+from bila_model.models import DatastoreBuilder, build_captioner, check_method, encode_batch
 from bila_model.models.decode import DecodeOptions, generate
 from bila_model.models.nnfcm import CaptionerConfig, roi_pool
 from bila_model.runs import RunError, load_cam, load_captioner, load_weights
-from bila_model.train import TrainOptions, generalization_loss, train_cam, train_captioner
+from bila_model.train import TrainOptions, build_datastore, generalization_loss, train_cam, train_captioner
 from bila_sim.data.shards import DatasetDir
 from bila_sim.errors import BilaError, ConfigError
 from bila_sim.language import english_tokens
@@ -87,6 +87,35 @@ def test_datastore_keys_are_the_decoder_states_of_inference(tiny_data, tiny_cam,
             _, z = model.decode_step(enc, tokens[:, :t])  # what decoding sees after t tokens
             dist, values = store.search(z, 1)
             assert float(dist[0, 0]) < 1e-8 and int(values[0, 0]) == int(tokens[0, t])
+
+
+def test_the_datastore_encodes_each_batch_once_and_keeps_the_bits_of_one_encoding_per_reference():
+    """`build_datastore` encodes a batch's episodes once for all their references; the keys are
+    bit for bit those of encoding them again for every reference (its former loop, written out here),
+    also where episodes have fewer references and a reference's rows are fewer."""
+    generator = torch.Generator().manual_seed(0)
+    inputs = _features(5, generator)
+    refs = [[[BOS, 4, 5, EOS], [BOS, 6, EOS]], [[BOS, 7, 8, 9, EOS]], [[BOS, 5, EOS], [BOS, 4, 4, 6, EOS]],
+            [[BOS, 9, EOS], [BOS, 8, EOS], [BOS, 10, 11, EOS]], [[BOS, 6, 7, EOS]]]
+    data = CaptionData(list(range(5)), {k: inputs[k].half() for k in ("features", "attention", "target_map",
+                                                                     "placement")},
+                       inputs["boxes"], inputs["box_code"], inputs["box_mask"], [[] for _ in refs], refs)
+    torch.manual_seed(0)
+    model = build_captioner("nnfcm", TINY).eval()
+    store = build_datastore(model, data, batch_size=2)
+    builder = DatastoreBuilder(TINY.vocab_size, TINY.d_model)
+    with torch.no_grad():
+        for start in range(0, 5, 2):
+            r = np.arange(start, min(start + 2, 5))
+            for ref in range(max(len(refs[i]) for i in r)):
+                rows = np.array([i for i in r if ref < len(refs[i])])
+                batch = captioner_batch(data, rows, [ref] * len(rows))
+                _, z = model.decode(encode_batch(model, batch), batch["tokens"][:, :-1])
+                keep = batch["tokens"][:, 1:] != PAD
+                builder.add(z[keep], batch["tokens"][:, 1:][keep])
+    expected = builder.build()
+    assert len(store.values) == sum(len(t) - 1 for episode in refs for t in episode)
+    assert torch.equal(store.keys, expected.keys) and torch.equal(store.values, expected.values)
 
 
 @pytest.mark.parametrize("method", ["nnfcm", "rfcm", "sat"])
