@@ -24,7 +24,7 @@ DATA ?= data/n$(N)
 DATASET_ARGS := --episodes $(N)
 endif
 
-.PHONY: setup demo test lint assets preview dataset card train table clean
+.PHONY: setup demo test lint assets preview dataset card base-rates train table clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -66,6 +66,13 @@ dataset: $(STAMP)
 card: $(STAMP)
 	mkdir -p data_cards
 	$(BIN)/bila-sim card $(DATA) --out data_cards/$(notdir $(DATA)).md
+
+# What captions that learn nothing score (grammar oracle, templates, a geometric rule), beside
+# which every model's numbers are read: caption/test (collisions only) and caption_mixed/test
+# (with safe episodes, where stating a collision is a question), into results/.
+base-rates: $(STAMP)
+	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption --split test --out results
+	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption_mixed --split test --out results
 
 # Train the CAM on every episode, NNFCM on the captioning split with the frozen CAM,
 # build the datastore, evaluate on test and print the metric table.

@@ -1,4 +1,4 @@
-"""The ``bila-model`` command line: train, evaluate, caption.
+"""The ``bila-model`` command line: train, evaluate, caption, table, base rates.
 
 Every failure the user can fix (a wrong run folder, a dataset of another schema,
 an episode out of range, a ``--device`` this machine does not have) prints one line
@@ -47,6 +47,7 @@ def _train(args: argparse.Namespace) -> None:
 
 def _evaluate(args: argparse.Namespace) -> None:
     from bila_model.evaluate import evaluate
+    from bila_model.metrics import HEADLINE_METRICS
 
     decode = {k: v for k in ("lam", "temperature", "k") if (v := getattr(args, k)) is not None}
     tag = "-".join([f"beam{args.beam}", *(f"{k}{v:g}" for k, v in decode.items())])
@@ -55,8 +56,7 @@ def _evaluate(args: argparse.Namespace) -> None:
     print(f"{args.run} on {metrics['split']} ({metrics['episodes']} episodes, beam {metrics['beam']}, "
           f"kNN {'on' if metrics['knn'] else 'off'}):")
     print("| metric | value |\n|---|---|")
-    for key in ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object", "grounded_outcome",
-                "grounded_collision"):
+    for key in (*HEADLINE_METRICS, "grounded_parsed"):
         value = metrics[key]
         print(f"| {key} | {'n/a' if value is None else f'{value:.2f}'} |")
     print(f"decoding took {metrics['decode_seconds']:.1f} s")
@@ -83,6 +83,14 @@ def _table(args: argparse.Namespace) -> None:
                                 args.ray))
     print(path.read_text(encoding="utf-8"))
     print(f"wrote {path}")
+
+
+def _base_rates(args: argparse.Namespace) -> None:
+    from bila_model.experiments.base_rates import base_rates, write_base_rates
+
+    path = write_base_rates(base_rates(args.data, args.pipeline, args.split), args.out)
+    print(path.read_text(encoding="utf-8"))
+    print(f"wrote {path} and its .json")
 
 
 def _device_option(p: argparse.ArgumentParser) -> None:
@@ -137,6 +145,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "else 1 CPU): with no ADDRESS on a new local Ray instance, else on that cluster (host:port, auto, "
                    "ray://host:10001), whose nodes see --data, --cam and --runs at the same paths; needs bila[ray]")
     p.set_defaults(func=_table)
+    p = sub.add_parser("base-rates", help="score captions that learn nothing (oracle, templates, a geometric rule)")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--pipeline", default="caption", help="which splits: caption (collisions only), caption_mixed "
+                   "(with safe episodes), unseen_room or unseen_objects")
+    p.add_argument("--split", default="test", choices=("val", "test"))
+    p.add_argument("--out", default="results", help="folder for base-rates-PIPELINE-SPLIT.md/json")
+    p.set_defaults(func=_base_rates)
     p = sub.add_parser("caption", help="caption one stored episode: sentence, p(collision), attention overlay")
     p.add_argument("--run", required=True, help="captioner run folder")
     p.add_argument("--episode", required=True, help="DIR:K, episode K of the dataset in DIR")

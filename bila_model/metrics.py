@@ -33,16 +33,20 @@ dropped and the tokens are space-joined before BLEU, ROUGE-L and CIDEr-D.
 METEOR's synonym and paraphrase tables are English only, so it is ``None`` for
 Japanese.
 
-Grounded accuracies (`grounded_scores`)
----------------------------------------
+Grounded scores (`grounded_scores`)
+-----------------------------------
 Every reference caption is generated from the episode's outcome list, so a
 prediction can be checked against what happened rather than against other
-sentences: ``object`` (collision episodes: is the obstacle of the primary
-interaction named), ``outcome`` (is the set of major consequences, tips over /
-falls off / rolls, exactly the true one) and ``collision`` (does it say that
-a collision happens exactly when one does). The statements are recognised with
-the language's parser (`bila_sim.language.parse`), which reads the grammar's own phrase
-lists, so they read the captions' language, not a paraphrase of it.
+sentences: precision, recall and F1 of the obstacles it says take part
+(``obstacle``) and of the (object, change of state) pairs it states
+(``consequence``), whether it tells events in the order they happen
+(``order``), and whether it states a contact exactly when one happens
+(``collision``). They are built so that the cheap tricks lose: naming every
+obstacle costs precision, a constant consequence is wrong of most objects, and
+``collision`` is reported on splits with safe episodes. The statements are read
+with the language's parser (`bila_sim.language.parse`), exact on any sentence
+the grammar could have written (``parsed`` says how many were), so they read the
+captions' language, not a paraphrase of it.
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
+import numpy as np
 from pycocoevalcap.bleu.bleu import Bleu
 from pycocoevalcap.cider.cider import Cider
 from pycocoevalcap.meteor.meteor import Meteor
@@ -62,15 +67,17 @@ from pycocoevalcap.tokenizer import ptbtokenizer
 from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
 
 from bila_sim.errors import ConfigError, MissingDependencyError
-from bila_sim.facts import COLLISION_KINDS, STATES, Outcome
+from bila_sim.facts import COLLISION_KINDS, FIRST_OBSTACLE_ID, STATES, Outcome
 from bila_sim.language import (
     LANGS,
     MAJOR,
+    involved_objects,
     japanese_tokens,
-    mentioned_objects,
+    kind_positions,
+    parses,
     predicted_kinds,
-    primary_object,
     required,
+    stated_consequences,
 )
 
 NGRAM_METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
@@ -253,7 +260,14 @@ def _by_key(keys: list[str], scores: Iterable[float]) -> dict[str, float]:
     return {key: float(s) for key, s in zip(keys, scores, strict=True)}
 
 
-# ---- grounded accuracies --------------------------------------------------------------------
+# ---- grounded scores --------------------------------------------------------------------------
+
+GROUNDED_METRICS = ("obstacle_p", "obstacle_r", "obstacle_f1", "consequence_p", "consequence_r",
+                    "consequence_f1", "order", "collision", "parsed")
+"""The keys of `grounded_scores` (``grounded_<key>`` in evaluation outputs)."""
+HEADLINE_METRICS = (*NGRAM_METRICS, "grounded_obstacle_f1", "grounded_consequence_f1", "grounded_order",
+                    "grounded_collision")
+"""What a result table shows of an evaluation (its JSON keeps every metric)."""
 
 
 @dataclass(frozen=True)
@@ -265,31 +279,125 @@ class GroundTruth:
     names: dict[int, str]
     collision: bool
 
+    def touched_obstacles(self) -> tuple[set[str], set[str]]:
+        """Catalogue names of the obstacles a caption should say take part in an outcome: (those
+        that do, in any outcome; those that every reference names, in the `required` outcomes)."""
+        return self._obstacles(self.outcomes), self._obstacles([self.outcomes[i] for i in required(self.outcomes)])
+
+    def consequences(self) -> tuple[set[tuple[str, str]], set[tuple[str, str]]]:
+        """(catalogue name, kind) of the major changes of state (tips over, falls off, rolls): (those
+        that happen; those that every reference states)."""
+        def pairs(outcomes: list[Outcome]) -> set[tuple[str, str]]:
+            return {(self.names[o.subject], o.kind) for o in outcomes if o.kind in MAJOR_STATES}
+        return pairs(self.outcomes), pairs([self.outcomes[i] for i in required(self.outcomes)])
+
+    def first_steps(self) -> dict[str, int]:
+        """The first step of each kind as `predicted_kinds` names kinds ("knocks" is a "hit")."""
+        first: dict[str, int] = {}
+        for o in self.outcomes:
+            kind = "hit" if o.kind == "knocks" else o.kind
+            first[kind] = min(first.get(kind, o.step), o.step)
+        return first
+
+    def not_obstacles(self) -> set[str]:
+        """The names of the episode's other instances: the destination, the hand, the forearm, the target."""
+        return {name for i, name in self.names.items() if i < FIRST_OBSTACLE_ID}
+
+    def _obstacles(self, outcomes: list[Outcome]) -> set[str]:
+        return {self.names[i] for o in outcomes for i in (o.subject, o.object) if i >= FIRST_OBSTACLE_ID}
+
+
+def _counts(said: set, truth: tuple[set, set]) -> np.ndarray:
+    """(said and true, said, required and said, required) of one item: precision's and recall's
+    numerators and denominators."""
+    happened, must = truth
+    return np.array([len(said & happened), len(said), len(said & must), len(must)], np.int64)
+
+
+def _f1(counts: np.ndarray) -> float | None:
+    """F1 of pooled `_counts`: precision against what happened, recall of what must be said; 1 when
+    there was nothing to say and nothing was said; ``None`` for no items."""
+    right, said, found, must = (int(c) for c in counts)
+    if said == 0 and must == 0:
+        return 1.0
+    precision, recall = right / said if said else 0.0, found / must if must else 1.0
+    return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+
+
+ORDERED_KINDS = ("hit", "lands_on", *MAJOR_STATES)
+"""The kinds whose order `grounded_scores`' ``order`` checks."""
+
+
+def _order_pairs(text: str, lang: str, truth: GroundTruth) -> tuple[int, int]:
+    """(concordant, comparable) pairs of the kinds a sentence states that happened: a pair is
+    comparable when the two happened at different steps and are told at different places, and
+    concordant when the one told first happened first."""
+    told = kind_positions(text, lang)
+    steps = truth.first_steps()
+    kinds = [k for k in told if k in steps and k in ORDERED_KINDS]
+    concordant = comparable = 0
+    for n, a in enumerate(kinds):
+        for b in kinds[n + 1:]:
+            if steps[a] != steps[b] and told[a] != told[b]:
+                comparable += 1
+                concordant += (steps[a] < steps[b]) == (told[a] < told[b])
+    return concordant, comparable
+
 
 def grounded_scores(predictions: dict[str, str], episodes: dict[str, GroundTruth],
                     lang: str = "en") -> MetricResult:
-    """Accuracies (percentages) of what the predictions state, checked against the outcomes.
+    """What the predictions state, checked against what happened (percentages).
 
-    ``object``: over collision episodes, the primary obstacle is named
-    (`mentioned_objects`); ``None`` without collision episodes. ``outcome``:
-    the major consequences stated (tips over, falls off, rolls, of anything)
-    include every one that each reference states (`required`: those that befall
-    the primary interaction's objects first) and none that does not happen.
-    ``collision``: a contact is stated exactly
-    when the episode collides. ``per_item`` holds each item's 0/1.
+    The statements are read by the language's parser (`bila_sim.language.parse`): exactly for a
+    sentence the grammar could have written, leniently for any other (then a state kind is taken
+    as said of every object the sentence names, so a vague sentence pays in precision).
+
+    * ``obstacle_p/r/f1``: the obstacles said to take part in an outcome (by catalogue name).
+      Precision: the share of them that do (in any outcome); recall: the share of those every
+      reference names (the `required` outcomes') that are said; both pooled over the items. So a
+      caption that names every obstacle loses precision, one that names none recall, and the
+      grammar's own sentences score 100.
+    * ``consequence_p/r/f1``: (object, change of state) pairs, tips over / falls off / rolls,
+      likewise (a constant "... and tip over" is wrong wherever the target does not tip over).
+    * ``order``: of the pairs of stated kinds that happened at different steps, the share told in
+      the order they happen (hit, lands on and the major states, by first step); ``None`` when no
+      item has such a pair.
+    * ``collision``: a contact is stated exactly when the episode collides (meaningful only on a
+      split with safe episodes).
+    * ``parsed``: the share of sentences the grammar could have written (read exactly).
+
+    ``per_item`` holds each item's F1s (1 when there was nothing to say and nothing was said),
+    order share (items with a comparable pair only), collision and parsed 0/1.
     """
     _check_inputs(predictions, episodes, "episode")
-    per_item: dict[str, dict[str, float]] = {"object": {}, "outcome": {}, "collision": {}}
+    per_item: dict[str, dict[str, float]] = {k: {} for k in ("obstacle_f1", "consequence_f1", "order",
+                                                               "collision", "parsed")}
+    pooled = {"obstacle": np.zeros(4, np.int64), "consequence": np.zeros(4, np.int64),
+              "order": np.zeros(2, np.int64)}
     for key, text in predictions.items():
         truth = episodes[key]
-        kinds = predicted_kinds(text, lang)
-        if truth.collision:
-            named = primary_object(truth.outcomes, truth.names) in mentioned_objects(text, lang)
-            per_item["object"][key] = float(named)
-        happened = {o.kind for o in truth.outcomes} & set(MAJOR_STATES)
-        must = {truth.outcomes[i].kind for i in required(truth.outcomes)} & set(MAJOR_STATES)
-        per_item["outcome"][key] = float(must <= kinds & set(MAJOR_STATES) <= happened)
-        per_item["collision"][key] = float(bool(kinds & COLLISION_KINDS) == truth.collision)
-    corpus = {metric: 100 * sum(items.values()) / len(items) if items else None
-              for metric, items in per_item.items()}
-    return MetricResult(corpus, per_item)
+        said = {"obstacle": involved_objects(text, lang) - truth.not_obstacles(),
+                "consequence": {c for c in stated_consequences(text, lang) if c[1] in MAJOR_STATES}}
+        for name, true in (("obstacle", truth.touched_obstacles()), ("consequence", truth.consequences())):
+            counts = _counts(said[name], true)
+            pooled[name] += counts
+            per_item[f"{name}_f1"][key] = _f1(counts)
+        concordant, comparable = _order_pairs(text, lang, truth)
+        pooled["order"] += (concordant, comparable)
+        if comparable:
+            per_item["order"][key] = concordant / comparable
+        said_contact = bool(predicted_kinds(text, lang) & COLLISION_KINDS)
+        per_item["collision"][key] = float(said_contact == truth.collision)
+        per_item["parsed"][key] = float(parses(text, lang))
+    corpus: dict[str, float | None] = {}
+    for name in ("obstacle", "consequence"):
+        right, said_n, found, must = (int(v) for v in pooled[name])
+        corpus[f"{name}_p"] = 100 * right / said_n if said_n else None
+        corpus[f"{name}_r"] = 100 * found / must if must else None
+        f1 = _f1(pooled[name]) if predictions else None
+        corpus[f"{name}_f1"] = None if f1 is None else 100 * f1
+    concordant, comparable = (int(v) for v in pooled["order"])
+    corpus["order"] = 100 * concordant / comparable if comparable else None
+    for name in ("collision", "parsed"):
+        corpus[name] = 100 * sum(per_item[name].values()) / len(per_item[name]) if per_item[name] else None
+    return MetricResult({k: corpus[k] for k in GROUNDED_METRICS}, per_item)

@@ -15,7 +15,7 @@ The categories, each tested only when the earlier ones pass:
    major outcome (tips over, falls off, rolls, knocks) that every reference
    states (`required`) is not stated, or one that did not happen is.
 2. ``obstacle description error``: the primary obstacle (the one every
-   reference names, `bila_model.metrics.primary_object`) is not named.
+   reference names, `bila_sim.language.primary_object`) is not named.
 3. ``over/under generation``: outcome kinds or objects that are not in the
    record are stated, or a clause is said twice (English; a decoder caught in a
    loop, which no reference does), or an outcome every reference states
@@ -38,11 +38,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bila_model.metrics import COLLISION_KINDS, LANGS, MAJOR_STATES, GroundTruth, predicted_kinds, primary_object
+from bila_model.metrics import COLLISION_KINDS, LANGS, MAJOR_STATES, GroundTruth, predicted_kinds
 from bila_sim import ConfigError, DatasetDir, DatasetError
 from bila_sim.data import ShardReader
 from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, TARGET_ID, Outcome, is_collision
-from bila_sim.language import display_name, involved_objects, required
+from bila_sim.language import display_name, involved_objects, primary_object, required
 
 SERIOUS = "serious collision description error"
 OBSTACLE = "obstacle description error"

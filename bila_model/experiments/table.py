@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 from bila_model.data import batches, captioner_batch
 from bila_model.evaluate import evaluate, load_split, score_split
+from bila_model.metrics import HEADLINE_METRICS
 from bila_model.models import KNN_METHODS, METHODS, encode_batch
 from bila_model.models.decode import DecodeOptions
 from bila_model.runs import finished_run, load_captioner
@@ -55,7 +56,7 @@ LABELS = {"nnfcm": "NNFCM (full)", "nnfcm-no-nncm": "NNFCM w/o NNCM", "nnfcm-no-
           "rfcm": "RFCM", "sat": "SAT"}
 TRAINED_AS = {"nnfcm-no-nncm": "nnfcm"}
 """Methods whose runs are another method's weights (decoded differently)."""
-METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object", "grounded_outcome", "grounded_collision")
+METRICS = HEADLINE_METRICS
 SWEEP_LAMBDA = (0.1, 0.25, 0.5, 0.75)
 SWEEP_TEMPERATURE = (1.0, 10.0, 100.0, 1000.0)
 SWEEP_K = (16, 64, 128, 256)
@@ -478,13 +479,14 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
             "beam": chosen["beam"], "machine": f"{platform.machine()}, {os.cpu_count()} cores", **timing}
     (out / "table1.json").write_text(json.dumps({**summary, "meta": meta}, indent=1) + "\n", encoding="utf-8")
     cols = [k for k in METRICS if k in summary["methods"]["nnfcm"]]
-    names = {"grounded_object": "object acc.", "grounded_outcome": "outcome acc.",
-             "grounded_collision": "collision acc."}
+    names = {"grounded_obstacle_f1": "obstacle F1", "grounded_consequence_f1": "consequence F1",
+             "grounded_order": "order", "grounded_collision": "collision acc."}
     seeds = f"{len(spec.seeds)} seed" + "s" * (len(spec.seeds) > 1)
     lines = [f"# Table 1 on our data ({summary['episodes']} test episodes, {seeds})", "",
              ("Mean +- standard deviation over seeds" if len(spec.seeds) > 1 else "One seed")
              + "; n-gram metrics x100 (pycocoevalcap), grounded "
-             "accuracies in % (from the event record). p: the full model against the row's method, paired "
+             "scores in % (from the event record; `bila_model.metrics.grounded_scores`). p: the full model "
+             "against the row's method, paired "
              "over test episodes on CIDEr-D (averaged over seeds); one-sided bootstrap and two-sided Wilcoxon.", "",
              "| method | " + " | ".join(names.get(c, c) for c in cols) + " | dCIDEr-D [95% CI] | p (bootstrap) "
              "| p (Wilcoxon) |", "|---" * (len(cols) + 4) + "|"]

@@ -1,6 +1,6 @@
 """Datasets on disk: the schema, shards read back as typed records, generation, splits, checks, replays, cards."""
 
-from bila_sim.data.card import write_card
+from bila_sim.data.card import EpisodeSummary, baseline_captions, blind_choice, load_facts, template_caption, write_card
 from bila_sim.data.export import ExportReport, export
 from bila_sim.data.generate import encode_episode, episode_rng, generate
 from bila_sim.data.loader import FIELDS, VARIABLE_FIELDS, EpisodeDataset, collate
@@ -18,4 +18,6 @@ __all__ = [
     # loading with other tools (bila_sim/data/loader.py, docs/loading.md)
     "FIELDS", "VARIABLE_FIELDS", "EpisodeDataset", "ExportReport", "collate", "export",
     "check_ray_address",
+    # the data card's facts and baseline captions, which bila_model's base rates reuse
+    "EpisodeSummary", "baseline_captions", "blind_choice", "load_facts", "template_caption",
 ]

@@ -60,6 +60,9 @@ episode index and from the splits' key."""
 TEMPLATE = {"en": "The {target} being placed will hit the {obstacle} and {consequence}.",
             "ja": "把持している{target}は{obstacle}に当たって{consequence}でしょう。"}
 """The fixed template of the baselines, per language (display names filled in)."""
+OBSTACLE_TEMPLATE = {"en": "The {target} being placed will hit the {obstacle}, which will {consequence}.",
+                     "ja": "把持している{target}は{obstacle}に当たって、その{obstacle}は{consequence}でしょう。"}
+"""`TEMPLATE` with the consequence said of the obstacle (`TEMPLATE` says it of the target)."""
 CONSEQUENCES = {"en": {"tips_over": "tip over", "falls_off": "fall off", "rolls": "roll away",
                        "pushed": "slide away"},
                 "ja": {"tips_over": "倒れる", "falls_off": "落ちる", "rolls": "転がる", "pushed": "ずれる"}}
@@ -265,9 +268,12 @@ def score_captions(hypotheses: dict[int, str], references: dict[int, list[str]],
     return 100 * float(cider_score), 100 * float(bleu_scores[3])
 
 
-def template_caption(lang: str, target: str, obstacle: str, consequence: str = FIXED_CONSEQUENCE) -> str:
-    """`TEMPLATE` in ``lang`` filled with display names and the phrase for ``consequence``."""
-    return TEMPLATE[lang].format(target=display_name(target, lang), obstacle=display_name(obstacle, lang),
+def template_caption(lang: str, target: str, obstacle: str, consequence: str = FIXED_CONSEQUENCE,
+                     whose: str = "target") -> str:
+    """`TEMPLATE` (``consequence`` befalls the target) or, with ``whose="obstacle"``, `OBSTACLE_TEMPLATE`,
+    in ``lang``, filled with display names and the phrase for ``consequence``."""
+    template = {"target": TEMPLATE, "obstacle": OBSTACLE_TEMPLATE}[whose]
+    return template[lang].format(target=display_name(target, lang), obstacle=display_name(obstacle, lang),
                                  consequence=CONSEQUENCES[lang][consequence])
 
 
@@ -284,38 +290,53 @@ def _obstacle_states(episode: EpisodeSummary) -> set[str]:
     return {o.kind for o in episode.typed_outcomes if o.kind in STATES and o.subject >= FIRST_OBSTACLE_ID}
 
 
-def caption_baselines(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> Baselines:
-    """CIDEr-D and BLEU-4 of three captions per caption/test episode against its stored references:
+def blind_choice(train: Sequence[EpisodeSummary]) -> tuple[str, str]:
+    """What a captioner that sees only the target would say of ``train``'s episodes: (the most common
+    primary obstacle, or "" when none collides; the most common change of state of an obstacle,
+    counted once per episode, or "tips_over" when there is none)."""
+    primaries = Counter(p for e in train if (p := primary_object(list(e.typed_outcomes), e.names)))
+    states = Counter(k for e in train for k in _obstacle_states(e))
+    return (_by_count(primaries)[0][0] if primaries else "",
+            _by_count(states)[0][0] if states else FIXED_CONSEQUENCE)
+
+
+def baseline_captions(test: Sequence[EpisodeSummary], train: Sequence[EpisodeSummary], seed: int
+                      ) -> dict[str, dict[str, dict[int, str]]]:
+    """Language -> baseline -> episode index -> caption, for the ``test`` episodes:
 
     * ``oracle``: `oracle_captions` (the grammar's own ceiling: how alike two true captions are);
     * ``template``: `TEMPLATE` with the true target and the true primary obstacle
-      (`bila_sim.language.parse.primary_object`) and the fixed consequence "tip over";
-    * ``blind``: `TEMPLATE` with the true target, the most common primary obstacle of
-      caption/train and the most common change of state of an obstacle there (counted
-      once per episode; "tip over" when there is none).
-    """
+      (`bila_sim.language.parse.primary_object`; the blind one where nothing is hit) and the
+      fixed consequence "tip over";
+    * ``blind``: `TEMPLATE` with the true target and `blind_choice` of ``train``.
+
+    ``seed`` is the dataset's (the oracle's draws). Empty when ``train`` has no collision."""
+    obstacle, consequence = blind_choice(train)
+    if not obstacle:
+        return {}
+    oracle = {e.index: oracle_captions(e, seed) for e in test}
+    return {lang: {
+        "oracle": {k: captions[lang] for k, captions in oracle.items()},
+        "template": {e.index: template_caption(lang, e.target, primary_object(list(e.typed_outcomes), e.names)
+                                               or obstacle) for e in test},
+        "blind": {e.index: template_caption(lang, e.target, obstacle, consequence) for e in test}}
+        for lang in LANGS}
+
+
+def caption_baselines(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> Baselines:
+    """CIDEr-D and BLEU-4 of `baseline_captions` on caption/test against its stored references."""
     by_index = {e.index: e for e in facts.episodes}
     train = [by_index[i] for i in facts.splits["caption"]["train"]]
     test = [by_index[i] for i in facts.splits["caption"]["test"]]
-    primaries = Counter(p for e in train if (p := primary_object(list(e.typed_outcomes), e.names)))
-    obstacle = _by_count(primaries)[0][0] if primaries else ""
-    states = Counter(k for e in train for k in _obstacle_states(e))
-    consequence = _by_count(states)[0][0] if states else FIXED_CONSEQUENCE
+    obstacle, consequence = blind_choice(train)
+    made = baseline_captions(test, train, facts.manifest["seed"]) if test else {}
     scores: dict[str, dict[str, tuple[float, float]]] = {}
     examples: dict[str, dict[str, str]] = {}
-    if not test or not obstacle:
-        return Baselines(len(test), obstacle, consequence, scores, examples)
-    oracle = {e.index: oracle_captions(e, facts.manifest["seed"]) for e in test}
-    for lang in LANGS:
+    for lang, baselines in made.items():
         references = {e.index: [t for lg, t in e.captions if lg == lang] for e in test}
-        made = {
-            "oracle": {k: captions[lang] for k, captions in oracle.items()},
-            "template": {e.index: template_caption(lang, e.target, primary_object(list(e.typed_outcomes), e.names)
-                                                   or obstacle) for e in test},
-            "blind": {e.index: template_caption(lang, e.target, obstacle, consequence) for e in test}}
         tokenizer = tokenizers.get(lang) or english_tokenizer()
-        scores[lang] = {name: score_captions(captions, references, tokenizer) for name, captions in made.items()}
-        examples[lang] = {name: captions[test[0].index] for name, captions in made.items()}
+        scores[lang] = {name: score_captions(captions, references, tokenizer) for name, captions in baselines.items()}
+        examples[lang] = {name: captions[test[0].index] for name, captions in baselines.items()}
     return Baselines(len(test), obstacle, consequence, scores, examples)
 
 

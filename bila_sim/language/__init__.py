@@ -10,12 +10,21 @@ tokenizer that vocabularies, metrics and data cards share.
 """
 
 from bila_sim.language.grammar import LANGS, MAJOR, Caption, describe, display_name, required
-from bila_sim.language.parse import caption_facts, involved_objects, mentioned_objects, predicted_kinds, primary_object
+from bila_sim.language.parse import (
+    caption_facts,
+    involved_objects,
+    kind_positions,
+    mentioned_objects,
+    parses,
+    predicted_kinds,
+    primary_object,
+    stated_consequences,
+)
 from bila_sim.language.tokenizers import english_tokens, japanese_tokenizer_name, japanese_tokens, tokenize
 from bila_sim.language.truth import false_facts
 
 __all__ = [
     "LANGS", "MAJOR", "Caption", "caption_facts", "describe", "display_name", "english_tokens", "false_facts",
-    "involved_objects", "japanese_tokenizer_name", "japanese_tokens", "mentioned_objects", "predicted_kinds",
-    "primary_object", "required", "tokenize",
+    "involved_objects", "japanese_tokenizer_name", "japanese_tokens", "kind_positions", "mentioned_objects",
+    "parses", "predicted_kinds", "primary_object", "required", "stated_consequences", "tokenize",
 ]

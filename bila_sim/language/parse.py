@@ -638,16 +638,48 @@ def _exact_facts(text: str, lang: str) -> list[tuple[str, list[str]]] | None:
     return [split_fact(f) for f in facts]
 
 
+def parses(text: str, lang: str) -> bool:
+    """Whether the grammar could have written ``text`` (then every reader below is exact)."""
+    return _exact_facts(text, lang) is not None
+
+
 def involved_objects(text: str, lang: str) -> set[str]:
     """Catalogue names of the objects a sentence says something happens to or with (the subjects
     and objects of the outcomes it states), not those it only names to say where another is
     ("the apple behind the book") or that it stays untouched. Exact for a sentence the grammar
-    could have written; for any other (a model's), every object it mentions (`mentioned_objects`)."""
+    could have written; for any other (a model's), every object it mentions
+    (`mentioned_objects`) when it states any outcome, none when it states none."""
     facts = _exact_facts(text, lang)
     if facts is None:
-        return mentioned_objects(text, lang)
+        return mentioned_objects(text, lang) if predicted_kinds(text, lang) - {"safe"} else set()
     names = {a.partition("@")[0] for kind, args in facts if kind in OUTCOME_KINDS for a in args}
     return names & set(_OBJECT_NAMES)
+
+
+def stated_consequences(text: str, lang: str) -> set[tuple[str, str]]:
+    """(catalogue name, kind) of every change of state a sentence states (``tips_over``,
+    ``falls_off``, ``rolls``, ``pushed``). Exact for a sentence the grammar could have written;
+    for any other, whose clauses cannot be trusted to say of what, every state kind it states
+    is taken as said of every object it mentions: an unreadable claim costs precision."""
+    facts = _exact_facts(text, lang)
+    if facts is not None:
+        return {(args[0].partition("@")[0], kind) for kind, args in facts if kind in STATES and args}
+    kinds = predicted_kinds(text, lang) & set(STATES)
+    return {(name, kind) for name in mentioned_objects(text, lang) for kind in kinds}
+
+
+def kind_positions(text: str, lang: str) -> dict[str, int]:
+    """Where in ``text`` each outcome kind is first stated (character offset of its phrase), read
+    by the lexicon's phrases as `predicted_kinds`' lenient reader does; a fused phrase ("knock
+    over") gives its kinds one position. The order the sentence tells events in."""
+    rest = text.lower() if lang == "en" else text
+    first: dict[str, int] = {}
+    for pattern, kinds in outcome_phrases(lang):
+        for m in pattern.finditer(rest):
+            for kind in kinds:
+                first[kind] = min(first.get(kind, m.start()), m.start())
+        rest = pattern.sub(lambda m: "#" * len(m.group()), rest)  # same length: offsets stay put
+    return first
 
 
 def predicted_kinds(text: str, lang: str) -> set[str]:

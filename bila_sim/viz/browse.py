@@ -40,7 +40,8 @@ if TYPE_CHECKING:
 STEP_SECONDS = 0.002
 KIND_CLASSES = ("hit", "lands_on", "knocks", "tips_over", "falls_off", "rolls", "pushed", "safe")
 """Outcome kinds (and "safe") a highlighted phrase can state; each has its colour in the style sheet."""
-SCORE_ORDER = ("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L", "grounded_object", "grounded_outcome", "grounded_collision")
+SCORE_ORDER = ("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L", "grounded_obstacle_f1", "grounded_consequence_f1",
+               "grounded_order", "grounded_collision")
 """Per-episode scores in the order the pages show them (others follow, sorted)."""
 RANK_BY = "CIDEr-D"
 """The score the ranking pages sort by (ascending: worst first), when an evaluation has it."""
@@ -211,7 +212,7 @@ def _fmt(value: float | None, digits: int = 3) -> str:
 
 
 def score_label(name: str) -> str:
-    """A score's name as a heading shows it ("grounded_object": "grounded object")."""
+    """A score's name as a heading shows it ("grounded_obstacle_f1": "grounded obstacle f1")."""
     return name.replace("_", " ")
 
 

@@ -1,4 +1,5 @@
-"""Caption metrics: the wrapper gives pycocoevalcap's own numbers; grounded accuracies read the grammar.
+"""Caption metrics: the wrapper gives pycocoevalcap's own numbers; grounded scores read the grammar and resist
+gaming (the cheap tricks each lose something).
 
 The English tests need Java (the PTB tokenizer and METEOR); they share one
 scorer, so METEOR's JVM (about 11 s to start) starts once for the module.
@@ -181,7 +182,7 @@ def test_missing_java_is_explained(monkeypatch):
         CaptionScorer().score({"a": "x"}, {"a": ["x"]})
 
 
-# ---- grounded accuracies --------------------------------------------------------------------
+# ---- grounded scores ------------------------------------------------------------------------
 
 NAMES = {1: "desk", 2: "hand", 3: "forearm", 4: "plastic_bottle", 5: "apple", 6: "white_cup", 7: "book",
          8: "tennis_ball"}
@@ -225,34 +226,75 @@ def test_phrases_are_not_read_twice():
     assert predicted_kinds("ペットボトルは周りの物に当たることなく机に置かれるでしょう。", "ja") == {"safe"}
 
 
+FULL = {"obstacle_p": 100.0, "obstacle_r": 100.0, "obstacle_f1": 100.0, "consequence_p": 100.0,
+        "consequence_r": 100.0, "consequence_f1": 100.0, "collision": 100.0, "parsed": 100.0}
+
+
 @pytest.mark.parametrize("lang", ["en", "ja"])
 def test_true_captions_score_full_marks(lang):
     for k in range(5):
         predictions = {key: [c.text for c in references(key) if c.lang == lang][k] for key in EPISODES}
         result = grounded_scores(predictions, TRUTH, lang)
-        assert result.corpus == {"object": 100.0, "outcome": 100.0, "collision": 100.0}
-        assert set(result.per_item["object"]) == {k for k, t in TRUTH.items() if t.collision}
-        assert set(result.per_item["outcome"]) == set(EPISODES)
+        assert {m: result.corpus[m] for m in FULL} == FULL
+        assert result.corpus["order"] >= 75.0  # the grammar tells a chain depth first, not always by step
+        assert set(result.per_item["obstacle_f1"]) == set(EPISODES)
 
 
-def test_wrong_object_wrong_outcome_and_missed_collision_score_zero():
+def one(text: str, key: str, lang: str = "en") -> dict:
+    return grounded_scores({key: text}, {key: TRUTH[key]}, lang).corpus
+
+
+def test_naming_every_obstacle_costs_precision():
+    listed = one("The grasped plastic bottle will hit the apple, the white cup, the book and the tennis ball.",
+                 "hit_tips_over")
+    assert (listed["obstacle_p"], listed["obstacle_r"]) == (25.0, 100.0)
+    assert listed["parsed"] == 0.0  # not a sentence the grammar writes: read leniently
+
+
+def test_a_constant_consequence_is_wrong_of_the_wrong_object():
+    # The old set-of-kinds accuracy counted this as right: something tips over, and something does.
+    constant = one("The grasped plastic bottle will hit the white cup and then tip over.", "hit_tips_over")
+    assert constant["obstacle_f1"] == 100.0
+    assert (constant["consequence_p"], constant["consequence_r"]) == (0.0, 0.0)
+    right = one("The grasped plastic bottle will hit the white cup, which will then tip over.", "hit_tips_over")
+    assert right["consequence_f1"] == 100.0 and right["parsed"] == 100.0
+
+
+def test_saying_nothing_costs_recall_and_safe_episodes_count_false_alarms():
+    silent = one("The grasped plastic bottle will be placed on the desk without touching anything.",
+                 "hit_tips_over")
+    assert (silent["obstacle_p"], silent["obstacle_r"], silent["collision"]) == (None, 0.0, 0.0)
+    alarm = grounded_scores({"safe": references("hit_tips_over")[0].text}, {"safe": TRUTH["safe"]})
+    assert alarm.corpus["obstacle_p"] == 0.0 and alarm.corpus["collision"] == 0.0
+    assert alarm.per_item["obstacle_f1"] == {"safe": 0.0}
+
+
+def test_order_is_what_happens_first_told_first():
+    right = one("The robot's arm will hit the tennis ball, which will then roll away.", "forearm")
+    assert right["order"] == 100.0
+    reversed_ = one("The tennis ball will roll away after the robot's arm will hit it.", "forearm")
+    assert reversed_["order"] == 0.0
+    assert one("The robot's arm will hit the tennis ball.", "forearm")["order"] is None  # nothing to order
+
+
+def test_wrong_object_and_missed_collision_score_zero():
     text = references("hit_tips_over")[0].text
-    wrong_object = {"hit_tips_over": text.replace("white cup", "book")}
-    result = grounded_scores(wrong_object, {"hit_tips_over": TRUTH["hit_tips_over"]})
-    assert result.corpus == {"object": 0.0, "outcome": 100.0, "collision": 100.0}
+    assert "white cup" in text
+    wrong = one(text.replace("white cup", "book"), "hit_tips_over")
+    assert (wrong["obstacle_p"], wrong["obstacle_r"], wrong["collision"]) == (0.0, 0.0, 100.0)
     swapped = {"hit_tips_over": references("forearm")[0].text, "safe": references("hit_tips_over")[0].text,
                "forearm": references("safe")[0].text}
     result = grounded_scores(swapped, {k: TRUTH[k] for k in swapped})
-    assert result.per_item["outcome"] == {"hit_tips_over": 0.0, "safe": 0.0, "forearm": 0.0}
     assert result.per_item["collision"] == {"hit_tips_over": 1.0, "safe": 0.0, "forearm": 0.0}
-    assert result.per_item["object"] == {"hit_tips_over": 0.0, "forearm": 0.0}
+    assert result.per_item["obstacle_f1"] == {"hit_tips_over": 0.0, "safe": 0.0, "forearm": 0.0}
 
 
 def test_grounded_scores_check_their_inputs():
     with pytest.raises(ValueError, match="prediction 'x' has no episode"):
         grounded_scores({"x": "The cup will hit the apple."}, TRUTH)
     only_safe = grounded_scores({"safe": references("safe")[0].text}, {"safe": TRUTH["safe"]})
-    assert only_safe.corpus["object"] is None
+    assert only_safe.corpus["obstacle_p"] is None and only_safe.corpus["obstacle_f1"] == 100.0
+    assert only_safe.corpus["order"] is None and only_safe.per_item["obstacle_f1"] == {"safe": 1.0}
 
 
 # ---- last: stopping the JVM (a later English score would start a new one) -------------------

@@ -48,7 +48,7 @@ def test_tiny_end_to_end_run(tiny_cam, cap):
     assert summary["epochs"] == 1 and summary["best_epoch"] == 1
     assert (tiny_cam / "curves.png").exists() and (run / "datastore.pt").exists()
     metrics = evaluate(run, "val", progress=False)
-    assert {"BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_object"} <= set(metrics)
+    assert {"BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "grounded_obstacle_f1", "grounded_order"} <= set(metrics)
     predictions = json.loads((run / "predictions-val-beam1.json").read_text())
     assert len(predictions) == metrics["episodes"] and all(p["references"] for p in predictions)
 
