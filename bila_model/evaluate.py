@@ -83,8 +83,9 @@ def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.
 
 
 def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
-            store: Datastore | None, lang: str, batch_size: int = 32) -> list[str]:
-    """Decoded sentences for every episode of ``data`` (on the model's device)."""
+            store: Datastore | None, lang: str, batch_size: int = 128) -> list[str]:
+    """Decoded sentences for every episode of ``data`` (on the model's device). Batches are large
+    because exact search reads every key once per step whatever the batch's size."""
     device = module_device(model)
     out = []
     for r in batches(len(data.index), batch_size, None):

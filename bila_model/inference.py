@@ -47,11 +47,19 @@ class CaptionResult:
 
 class Captioner:
     """A trained captioner and its CAM, ready to caption one episode at a time, on ``device``
-    (``auto``: CUDA when available; the CAM, the captioner and the datastore's search all run there)."""
+    (``auto``: CUDA when available; the CAM, the captioner and the datastore's search all run there).
 
-    def __init__(self, run: str | Path, device: str | torch.device | None = "auto") -> None:
+    ``index`` is how the datastore is searched: ``exact`` (what evaluation uses) or, for interactive
+    captioning, where exact search over every key is most of a caption's time, ``faiss-ivf``
+    (approximate, the optional ``faiss`` package; its captions and exact search's are compared in
+    ``benchmarks/inference.py``).
+    """
+
+    def __init__(self, run: str | Path, device: str | torch.device | None = "auto", index: str = "exact") -> None:
         self.device = resolve(device)
         self.model, self.vocab, self.config, self.store = load_captioner(run, self.device)
+        if self.store is not None and index != self.store.index:
+            self.store = self.store.with_index(index)
         self.cam, _ = load_cam(self.config["cam_run"], self.device)
         self.options = DecodeOptions(**self.config["decode"])
 

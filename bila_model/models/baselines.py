@@ -37,9 +37,13 @@ from bila_model.models.nnfcm import (
     IMAGE_GRID,
     CaptionerConfig,
     Encoded,
+    StepCache,
     VisualTokens,
+    attend,
+    attend_appending,
     encode_batch,
     key_padding,
+    memory_keys,
     token_cross_entropy,
 )
 
@@ -110,10 +114,26 @@ class SAT(nn.Module):
         return logits, states
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The LSTM re-runs over the prefix: SAT is small enough that caching its state is not worth a
-        second code path."""
+        """The LSTM re-runs over the prefix (the reference `decode_next` is tested against)."""
         logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
+
+    def start_decoding(self, enc: Encoded) -> StepCache:
+        """The annotations and their projection (fixed), the LSTM's initial state."""
+        v = enc.image_vector
+        return StepCache({"memory": enc.memory, "projected": self.att_annotation(enc.memory), "pad": enc.memory_pad},
+                         {"h": torch.tanh(self.init_h(v)), "c": torch.tanh(self.init_c(v))})
+
+    def decode_next(self, cache: StepCache, token: torch.Tensor, position: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step of `run`'s loop from the LSTM state in ``cache`` (``position`` is implicit in it)."""
+        h, c, fixed = cache.state["h"], cache.state["c"], cache.fixed
+        scores = self.att_score(torch.tanh(fixed["projected"] + self.att_hidden(h)[:, None])).squeeze(-1)
+        alpha = torch.softmax(scores.masked_fill(fixed["pad"], -torch.inf), dim=-1)
+        context = torch.sigmoid(self.gate(h)) * (alpha[..., None] * fixed["memory"]).sum(1)
+        word = self.embed(token)
+        h, c = self.lstm(torch.cat([word, context], dim=-1), (h, c))
+        cache.state.update(h=h, c=c)
+        return self.head(self.drop(word + self.out_hidden(h) + self.out_context(context))), h
 
     def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""
@@ -236,6 +256,25 @@ class RFCM(nn.Module):
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits, states = self.decode(enc, tokens)
         return logits[:, -1], states[:, -1]
+
+    def start_decoding(self, enc: Encoded) -> StepCache:
+        """Each decoder layer's cross-attention keys and values of the memory; empty self-attention caches."""
+        fixed = {"memory_mask": ~enc.memory_pad[:, None, None, :]}
+        state = {}
+        for i, layer in enumerate(self.decoder):
+            fixed[f"k{i}"], fixed[f"v{i}"] = memory_keys(layer.multihead_attn, enc.memory)
+            state[f"{i}k"], state[f"{i}v"] = (fixed[f"k{i}"][:, :, :0],) * 2
+        return StepCache(fixed, state)
+
+    def decode_next(self, cache: StepCache, token: torch.Tensor, position: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """`decode_step` with each layer's self-attention keys and values of the prefix cached."""
+        h = (self.embed(token) + self.text_pos[0, position])[:, None]
+        for i, layer in enumerate(self.decoder):  # post-LN, as nn.TransformerDecoderLayer
+            h = layer.norm1(h + attend_appending(layer.self_attn, h, cache.state, str(i)))
+            h = layer.norm2(h + attend(layer.multihead_attn, h, cache.fixed[f"k{i}"], cache.fixed[f"v{i}"],
+                                       cache.fixed["memory_mask"]))
+            h = layer.norm3(h + layer.linear2(layer.activation(layer.linear1(h))))
+        return self.head(h)[:, 0], h[:, 0]
 
     def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""

@@ -39,6 +39,8 @@ FORMAT_VERSION = 1
 DEFAULT_CHUNK = 65536
 """Keys scored per matrix product: bounds the score buffer to ``B x 65536`` floats."""
 INDEXES = ("exact", "faiss-flat", "faiss-ivf")
+FAISS_SERIAL_QUERIES = 256
+"""Up to this many queries, faiss searches in one thread (see `Datastore._faiss_search`)."""
 
 
 class Datastore:
@@ -99,6 +101,12 @@ class Datastore:
         """A copy on ``device`` (e.g. beside a GPU decoder); the norms move with the keys."""
         return Datastore(self.keys.to(device), self.values.to(device), self.vocab_size, index=self.index,
                          chunk_size=self.chunk_size, ivf_lists=self.ivf_lists, ivf_probe=self.ivf_probe)
+
+    def with_index(self, index: str, **options) -> Datastore:
+        """The same keys and values (shared, not copied) searched by ``index`` (e.g. ``"faiss-ivf"`` for
+        interactive captioning, where exact search is the slow part); ``options``: ``ivf_lists``, ``ivf_probe``."""
+        return Datastore(self.keys, self.values, self.vocab_size, index=index, chunk_size=self.chunk_size,
+                         **{"ivf_lists": self.ivf_lists, "ivf_probe": self.ivf_probe, **options})
 
     # -- persistence -------------------------------------------------------------------------
 
@@ -214,9 +222,19 @@ class Datastore:
         return best_idx
 
     def _faiss_search(self, q: Tensor, k: int) -> Tensor:
+        """faiss's search, in one thread for a decoding step's few queries: its OpenMP regions cost
+        more than they give then (several times slower at batch 1 and 32 on a busy 2-core machine)."""
         if self._faiss_index is None:
-            self._faiss_index = self._build_faiss()
-        _, idx = self._faiss_index.search(q.cpu().numpy(), k)
+            self._faiss_index = self._build_faiss()  # the clear ImportError without faiss
+        import faiss
+
+        threads = faiss.omp_get_max_threads()
+        if q.shape[0] <= FAISS_SERIAL_QUERIES:
+            faiss.omp_set_num_threads(1)
+        try:
+            _, idx = self._faiss_index.search(q.cpu().numpy(), k)
+        finally:
+            faiss.omp_set_num_threads(threads)
         return torch.from_numpy(idx).to(self.keys.device)
 
     def _build_faiss(self) -> Any:  # faiss ships no type stubs

@@ -147,6 +147,57 @@ class Encoded:
                          (self.memory, self.memory_pad, self.prefix, self.image_vector)))
 
 
+@dataclass
+class StepCache:
+    """What incremental decoding carries from one step to the next (`CaptionModel.start_decoding`), all
+    batch-first: ``fixed`` is per sample (the memory's attention keys and values, computed once), ``state``
+    grows or changes with the prefix (its keys and values, an LSTM's state) and follows a beam's reordering."""
+
+    fixed: dict[str, torch.Tensor]
+    state: dict[str, torch.Tensor]
+
+    def select(self, rows: torch.Tensor) -> StepCache:
+        """Only ``rows`` (indices), e.g. the hypotheses still unfinished."""
+        return StepCache({k: v.index_select(0, rows) for k, v in self.fixed.items()},
+                         {k: v.index_select(0, rows) for k, v in self.state.items()})
+
+
+def split_heads(x: torch.Tensor, heads: int) -> torch.Tensor:
+    """(B, T, h * e) -> (B, h, T, e), the layout of `F.scaled_dot_product_attention`."""
+    b, t, _ = x.shape
+    return x.view(b, t, heads, -1).transpose(1, 2)
+
+
+def memory_keys(attn: nn.MultiheadAttention, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``attn``'s keys and values of ``memory`` (B, L, d), split into heads: computed once per sample
+    instead of at every decoding step."""
+    d = memory.shape[-1]
+    kv = F.linear(memory, attn.in_proj_weight[d:], attn.in_proj_bias[d:])
+    return split_heads(kv[..., :d], attn.num_heads), split_heads(kv[..., d:], attn.num_heads)
+
+
+def attend(attn: nn.MultiheadAttention, query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor,
+           mask: torch.Tensor | None = None) -> torch.Tensor:
+    """``attn(query, ...)`` (B, 1, d) in eval mode over keys and values already projected (`memory_keys`);
+    ``mask`` (B, 1, 1, L) is True where a key takes part."""
+    d = query.shape[-1]
+    q = split_heads(F.linear(query, attn.in_proj_weight[:d], attn.in_proj_bias[:d]), attn.num_heads)
+    out = F.scaled_dot_product_attention(q, keys, values, attn_mask=mask)
+    return attn.out_proj(out.transpose(1, 2).reshape(query.shape))
+
+
+def attend_appending(attn: nn.MultiheadAttention, x: torch.Tensor, state: dict[str, torch.Tensor], name: str
+                     ) -> torch.Tensor:
+    """Self-attention of the newest position ``x`` (B, 1, d) over the earlier ones, whose keys and values
+    ``state[name + "k"]`` / ``state[name + "v"]`` it extends by its own (unmasked: decoding stops a
+    hypothesis at its first <eos> or <pad>, so its prefix holds no padding)."""
+    q, k, v = F.linear(x, attn.in_proj_weight, attn.in_proj_bias).chunk(3, dim=-1)
+    keys = state[name + "k"] = torch.cat([state[name + "k"], split_heads(k, attn.num_heads)], dim=2)
+    values = state[name + "v"] = torch.cat([state[name + "v"], split_heads(v, attn.num_heads)], dim=2)
+    out = F.scaled_dot_product_attention(split_heads(q, attn.num_heads), keys, values)
+    return attn.out_proj(out.transpose(1, 2).reshape(x.shape))
+
+
 class VisualTokens(nn.Module):
     """The tokens every captioner reads, made from the frozen CAM's outputs (step 1 above).
 
@@ -203,6 +254,16 @@ class CaptionModel(Protocol):
 
     def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (B, V) and datastore states (B, d) of the last position only (for decoding)."""
+        ...
+
+    def start_decoding(self, enc: Encoded) -> StepCache:
+        """The cache `decode_next` starts from: what every step reuses, computed once."""
+        ...
+
+    def decode_next(self, cache: StepCache, token: torch.Tensor, position: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """`decode_step`'s logits (B, V) and states (B, d) after appending ``token`` (B,) at text
+        ``position`` (<bos> is 0) to the prefix ``cache`` holds, computing that position only (eval mode:
+        no dropout); updates ``cache.state``."""
         ...
 
     def __call__(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
@@ -280,6 +341,27 @@ class NNFCM(nn.Module):
         z = h
         for block in self.camd:
             h, z = block(h, enc.memory, enc.memory_pad)
+        return self.head(h)[:, 0], z[:, 0]
+
+    def start_decoding(self, enc: Encoded) -> StepCache:
+        """The masked layer's keys and values of the image prefix, each CAMD layer's of the memory."""
+        fixed = {"memory_mask": ~enc.memory_pad[:, None, None, :]}
+        for i, block in enumerate(self.camd):
+            fixed[f"k{i}"], fixed[f"v{i}"] = memory_keys(block.cross, enc.memory)
+        k, v = memory_keys(self.multimodal.self_attn, enc.prefix)
+        return StepCache(fixed, {"k": k, "v": v})
+
+    def decode_next(self, cache: StepCache, token: torch.Tensor, position: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """`decode_step` with the prefix's keys and values cached: a step costs O(1) projections, not O(t)."""
+        layer = self.multimodal
+        x = (self.embed(token) + self.text_pos[0, position])[:, None]
+        h = layer.norm1(x + attend_appending(layer.self_attn, x, cache.state, ""))
+        h = layer.norm2(h + layer.linear2(layer.activation(layer.linear1(h))))
+        z = h
+        for i, block in enumerate(self.camd):
+            z = block.norms[0](h + attend(block.cross, h, cache.fixed[f"k{i}"], cache.fixed[f"v{i}"],
+                                          cache.fixed["memory_mask"]))
+            h = block.norms[1](z + block.ff(z))
         return self.head(h)[:, 0], z[:, 0]
 
     def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:

@@ -254,3 +254,18 @@ def test_faiss_ivf_finds_the_exact_neighbours_of_clustered_keys() -> None:
     exact = Datastore(keys, values, V).nearest(queries, 8)
     approx = Datastore(keys, values, V, index="faiss-ivf", ivf_lists=20, ivf_probe=4).nearest(queries, 8)
     assert torch.equal(exact[1], approx[1]) and torch.allclose(exact[0], approx[0])
+
+
+@pytest.mark.parametrize("chunk_size", [7, 64, 333])
+def test_search_over_repeated_keys_finds_the_nearest_distances(chunk_size: int) -> None:
+    """Many keys at equal distances, tied across chunks: the distances found are the k smallest, whichever
+    of the tied keys they belong to, and no key is counted twice."""
+    g = torch.Generator().manual_seed(7)
+    distinct = torch.randn(40, D, generator=g)
+    keys = distinct[torch.randint(0, 40, (N,), generator=g)]
+    values = torch.randint(0, V, (N,), generator=g)
+    queries = torch.cat([distinct[:2], torch.randn(2, D, generator=g)])
+    ref_dist, _ = _brute_neighbours(keys.numpy(), queries.numpy(), 64)
+    dist, idx = Datastore(keys, values, V, chunk_size=chunk_size).nearest(queries, 64)
+    np.testing.assert_allclose(dist.numpy(), ref_dist, **TOL)
+    assert all(len(set(row)) == 64 for row in idx.tolist())  # 64 different keys, none counted twice
