@@ -32,13 +32,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from bila_model.metrics import HEADLINE_METRICS, CaptionScorer, grounded_scores
+from bila_model.metrics import HEADLINE_METRICS, CaptionScorer, GroundTruth, grounded_scores
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import EpisodeSummary, ShardReader, baseline_captions, blind_choice, load_facts, template_caption
 from bila_sim.facts import TARGET_ID
 from bila_sim.language import LANGS, MAJOR, primary_object
-
-from .analysis import load_ground_truth
 
 ROWS = ("oracle", "template", "majority", "geometric", "blind")
 """The base-rate captioners, in the order the table lists them."""
@@ -113,7 +111,7 @@ def base_rates(data_dir: str | Path, pipeline: str = "caption", split: str = "te
         raise ConfigError(f"{pipeline}/{split} of {data_dir} is empty; make a bigger dataset")
     made = base_rate_captions(test, train, facts.manifest["seed"],
                               geometric_obstacles(data_dir, [e.index for e in test], progress))
-    truth = {str(k): t for k, t in load_ground_truth(data_dir, [e.index for e in test]).items()}
+    truth = {str(e.index): GroundTruth(list(e.typed_outcomes), e.names, e.collision) for e in test}
     obstacle, consequence = blind_choice(train)
     result: dict = {"data": str(Path(data_dir).resolve()), "pipeline": pipeline, "split": split,
                     "episodes": len(test), "collisions": sum(e.collision for e in test),

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, lru_cache
 
 from bila_sim.errors import ConfigError
 from bila_sim.facts import OUTCOME_KINDS, STATES, Outcome, primary_interaction
@@ -629,13 +629,15 @@ def outcome_phrases(lang: str) -> tuple[tuple[re.Pattern[str], frozenset[str]], 
     return tuple((re.compile(regex), frozenset(kinds)) for regex, (_, kinds) in ranked)
 
 
-def _exact_facts(text: str, lang: str) -> list[tuple[str, list[str]]] | None:
-    """(kind, arguments) of every fact of a sentence the grammar could have written, else None."""
+@lru_cache(maxsize=4096)
+def _exact_facts(text: str, lang: str) -> tuple[tuple[str, tuple[str, ...]], ...] | None:
+    """(kind, arguments) of every fact of a sentence the grammar could have written, else None.
+    Cached: a metric reads each sentence with several readers, and each would parse it again."""
     try:
         facts = caption_facts(text, lang)
     except CaptionParseError:
         return None
-    return [split_fact(f) for f in facts]
+    return tuple((kind, tuple(args)) for kind, args in map(split_fact, facts))
 
 
 def parses(text: str, lang: str) -> bool:
@@ -670,8 +672,9 @@ def stated_consequences(text: str, lang: str) -> set[tuple[str, str]]:
 
 def kind_positions(text: str, lang: str) -> dict[str, int]:
     """Where in ``text`` each outcome kind is first stated (character offset of its phrase), read
-    by the lexicon's phrases as `predicted_kinds`' lenient reader does; a fused phrase ("knock
-    over") gives its kinds one position. The order the sentence tells events in."""
+    by the lexicon's phrases (most specific first, each found phrase blanked out); a fused phrase
+    ("knock over") gives its kinds one position. The order the sentence tells events in, and the
+    kinds `predicted_kinds` reads in a sentence the grammar could not have written."""
     rest = text.lower() if lang == "en" else text
     first: dict[str, int] = {}
     for pattern, kinds in outcome_phrases(lang):
@@ -693,13 +696,7 @@ def predicted_kinds(text: str, lang: str) -> set[str]:
     facts = _exact_facts(text, lang)
     if facts is not None:
         return {"hit" if kind == "knocks" else kind for kind, _ in facts if kind in (*OUTCOME_KINDS, "safe")}
-    rest = text.lower() if lang == "en" else text
-    found: set[str] = set()
-    for pattern, kinds in outcome_phrases(lang):
-        rest, n = pattern.subn("#", rest)
-        if n:
-            found |= kinds
-    return found
+    return set(kind_positions(text, lang))
 
 
 def primary_object(outcomes: list[Outcome], names: dict[int, str]) -> str | None:
