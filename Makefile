@@ -24,7 +24,7 @@ DATA ?= data/n$(N)
 DATASET_ARGS := --episodes $(N)
 endif
 
-.PHONY: setup demo test lint assets preview dataset card base-rates train table clean
+.PHONY: setup demo test lint assets preview dataset card base-rates train cam-report early-stopping table clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -74,19 +74,38 @@ base-rates: $(STAMP)
 	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption --split test --out results
 	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption_mixed --split test --out results
 
-# Train the CAM on every episode, NNFCM on the captioning split with the frozen CAM,
-# build the datastore, evaluate on test and print the metric table.
+# Train the CAM on every episode (supervised by what is touched), NNFCM on the captioning split
+# with the frozen CAM, build the datastore, evaluate on test and print the metric table.
 RUNS ?= runs
 train: $(STAMP)
-	$(BIN)/bila-model train cam --data $(DATA) --out $(RUNS)/cam --seed $(SEED)
-	$(BIN)/bila-model train captioner --data $(DATA) --cam $(RUNS)/cam --out $(RUNS)/nnfcm-seed$(SEED) --seed $(SEED)
+	$(BIN)/bila-model train cam --data $(DATA) --out $(RUNS)/cam-seed$(SEED) --seed $(SEED)
+	$(BIN)/bila-model train captioner --data $(DATA) --cam $(RUNS)/cam-seed$(SEED) --out $(RUNS)/nnfcm-seed$(SEED) \
+		--seed $(SEED)
 	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-seed$(SEED) --split test
 
-# The paper's Table 1 on our data: 5 methods x 5 seeds (SEEDS="0 1 2" for fewer), the NNCM's and the
-# decoding's options chosen on val, paired tests on test; writes results/. Resumable: re-run it.
-# SEEDS and JOBS default to bila-model table's own defaults (TableSpec).
-table: train
-	$(BIN)/bila-model table --data $(DATA) --cam $(RUNS)/cam --runs $(RUNS) --out results \
+# The CAM in both modes on cam/test, beside the rules that learn nothing (placement mode, the
+# placement map as a map, the overlap rule): results/cam-report-cam-test.md. Trains the paper-mode
+# CAM beside make train's supervised one.
+cam-report: train
+	$(BIN)/bila-model train cam --data $(DATA) --out $(RUNS)/cam-paper-seed$(SEED) --seed $(SEED) --mode paper
+	$(BIN)/bila-model cam-report --data $(DATA) --cam $(RUNS)/cam-seed$(SEED) $(RUNS)/cam-paper-seed$(SEED) \
+		--out results
+
+# Early stopping on the training objective (the paper's, make train's) or on the CE alone: NNFCM
+# seed SEED trained with the other criterion too, both scored on val: results/early-stopping.md.
+early-stopping: train
+	$(BIN)/bila-model train captioner --data $(DATA) --cam $(RUNS)/cam-seed$(SEED) --out $(RUNS)/nnfcm-stop-ce-seed$(SEED) \
+		--seed $(SEED) --stop-on ce
+	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-seed$(SEED) --split val
+	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-stop-ce-seed$(SEED) --split val
+	$(BIN)/bila-model stopping --runs $(RUNS)/nnfcm-seed$(SEED) $(RUNS)/nnfcm-stop-ce-seed$(SEED) --out results
+
+# The paper's Table 1 on our data: 5 methods x 5 seeds (SEEDS="0 1 2" for fewer), each seed training its
+# own CAM, the paper's unsupervised CAM, the base rates, the unseen-room / unseen-object and collision rows;
+# the NNCM's and the decoding's options chosen on val, paired tests on test; writes results/. Resumable:
+# re-run it. SEEDS and JOBS default to bila-model table's own defaults (TableSpec).
+table: $(STAMP)
+	$(BIN)/bila-model table --data $(DATA) --runs $(RUNS) --out results \
 		$(if $(SEEDS),--seeds $(SEEDS)) $(if $(JOBS),--jobs $(JOBS))
 
 clean:

@@ -29,7 +29,7 @@ import torch
 
 from bila_model.data import CaptionData, caption_data, captioner_batch, load_arrays
 from bila_model.evaluate import predict
-from bila_model.models import decode, encode_batch
+from bila_model.models import decode
 from bila_model.models.decode import DecodeOptions
 from bila_model.models.knn import Datastore
 from bila_model.runs import load_cam, load_captioner
@@ -53,7 +53,7 @@ def plain_greedy(model, data: CaptionData, options: DecodeOptions, store: Datast
     retrieval, kept as the baseline) over ``data`` in batches, as sentences."""
     out = []
     for start in range(0, len(data.index), batch_size):
-        enc = encode_batch(model, captioner_batch(data, np.arange(start, min(start + batch_size, len(data.index)))))
+        enc = model.encode(captioner_batch(data, np.arange(start, min(start + batch_size, len(data.index)))))
         out += [vocab.decode(ids, lang) for ids in decode.plain_greedy(model, enc, options, store)]
     return out
 

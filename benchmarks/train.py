@@ -100,15 +100,16 @@ def _median_ms(seconds: list[float]) -> float:
     return 1e3 * statistics.median(seconds)
 
 
-def _caption_split(data: Path, cam_run: Path) -> tuple:
-    """This tree's captioner inputs of the caption split's train and val parts (CaptionData, vocabulary)."""
+def _caption_split(data: Path, cam_run: Path | None) -> tuple:
+    """This tree's captioner inputs of the caption split's train and val parts (CaptionData, vocabulary), through
+    the CAM of ``cam_run`` (None: the images, what the "w/o CAM" captioner reads)."""
     from bila_model.data import Vocabulary, caption_data, load_arrays
     from bila_model.runs import load_cam
     from bila_sim.language import tokenize
 
     splits = bila_sim.DatasetDir(data).splits()["caption"]
     arrays = load_arrays(data, sorted(set(splits["train"]) | set(splits["val"])), progress=False)
-    cam, _ = load_cam(cam_run)
+    cam = load_cam(cam_run)[0] if cam_run is not None else None
     vocab = Vocabulary.build([tokenize(t, "en") for k in splits["train"] for t in arrays.captions[k]["en"]])
     return {p: caption_data(arrays, cam, splits[p], vocab, "en") for p in ("train", "val")}, vocab
 
@@ -136,17 +137,18 @@ def _time_steps(make_batch, loss_of, model: torch.nn.Module, n: int, steps: int)
 
 def worker_steps(data: Path, cam_run: Path, steps: int) -> dict[str, float]:
     """Seconds per training step of every captioner method and of the CAM, with this tree's code."""
-    from bila_model.data import captioner_batch, image_batch, load_arrays, scale_images
-    from bila_model.models import CamConfig, CaptionerConfig, CollisionAttentionModel, build_captioner
+    from bila_model.data import cam_targets, captioner_batch, image_batch, load_arrays, scale_images
+    from bila_model.models import CAMLESS_METHODS, CamConfig, CaptionerConfig, CollisionAttentionModel, build_captioner
 
-    parts, vocab = _caption_split(data, cam_run)
-    train = parts["train"]
+    inputs = {cam_run: _caption_split(data, cam_run), None: _caption_split(data, None)}
     result = {}
     for method in STEP_METHODS:
+        parts, vocab = inputs[None if method in CAMLESS_METHODS else cam_run]
+        train = parts["train"]
         torch.manual_seed(0)
         model = build_captioner(method, CaptionerConfig(vocab_size=len(vocab)))
 
-        def make_batch(rows, rng):
+        def make_batch(rows, rng, train=train):
             return captioner_batch(train, rows, [int(rng.integers(len(train.tokens[i]))) for i in rows])
 
         result[method] = _time_steps(make_batch, model, model, len(train.index), steps)
@@ -157,13 +159,11 @@ def worker_steps(data: Path, cam_run: Path, steps: int) -> dict[str, float]:
     cam = CollisionAttentionModel(CamConfig())
 
     def cam_batch(r, rng):
-        batch = image_batch(arrays, rows[r])
-        batch["label"] = torch.from_numpy(arrays.collision[rows[r]])
-        return batch
+        return image_batch(arrays, rows[r]), cam_targets(arrays, rows[r])
 
     def cam_loss(batch):
-        batch = scale_images(batch)
-        return {"loss": cam.loss(cam(batch["rgbd"], batch["placement"], batch["target"]), batch["label"])}
+        images, targets = batch
+        return cam.loss(cam(scale_images(images)), targets)
 
     result["cam"] = _time_steps(cam_batch, cam_loss, cam, len(rows), steps)
     return result

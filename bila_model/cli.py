@@ -1,4 +1,5 @@
-"""The ``bila-model`` command line: train, evaluate, caption, table, base rates.
+"""The ``bila-model`` command line: train, evaluate, caption, table, base rates, the CAM's report,
+early stopping compared.
 
 Every failure the user can fix (a wrong run folder, a dataset of another schema,
 an episode out of range, a ``--device`` this machine does not have) prints one line
@@ -25,19 +26,22 @@ from bila_sim import BilaError, ConfigError
 def _train(args: argparse.Namespace) -> None:
     """Under torchrun every process trains its part of each batch; rank 0 writes the run and prints."""
     from bila_model.distributed import session
+    from bila_model.models import CAMLESS_METHODS, CamConfig
     from bila_model.runs import RunError
     from bila_model.train import TrainOptions, train_cam, train_captioner
 
-    options = TrainOptions(epochs=args.epochs, seed=args.seed)
-    if args.model == "captioner" and not args.cam:
+    options = TrainOptions(epochs=args.epochs, seed=args.seed, stop_on=args.stop_on)
+    if args.model == "captioner" and not args.cam and args.method not in CAMLESS_METHODS:
         raise RunError("train captioner needs --cam RUN, a trained CAM run folder")
+    cam_config = CamConfig(mode=args.mode)
     start = time.perf_counter()
     with session(args.device) as context:  # a --device that cannot be had fails here, before any work
         if args.model == "cam":
-            result = train_cam(args.data, args.out, options, args.limit, device=context.device)
+            result = train_cam(args.data, args.out, options, args.limit, device=context.device,
+                               cam_config=cam_config, split=args.split)
         else:
             result = train_captioner(args.data, args.cam, args.out, options, args.method, args.lang,
-                                     args.limit, device=context.device)
+                                     args.limit, device=context.device, pipeline=args.pipeline)
         if not context.is_main:
             return
         where = f"{context.world} processes ({context.backend})" if context.world > 1 else str(context.device)
@@ -52,8 +56,9 @@ def _evaluate(args: argparse.Namespace) -> None:
     decode = {k: v for k in ("lam", "temperature", "k") if (v := getattr(args, k)) is not None}
     tag = "-".join([f"beam{args.beam}", *(f"{k}{v:g}" for k, v in decode.items())])
     metrics = evaluate(args.run, args.split, beam=args.beam, data_dir=args.data, decode=decode, tag=tag,
-                       device=args.device)
-    print(f"{args.run} on {metrics['split']} ({metrics['episodes']} episodes, beam {metrics['beam']}, "
+                       device=args.device, pipeline=args.pipeline)
+    print(f"{args.run} on {args.pipeline or 'its pipeline'}'s {metrics['split']} ({metrics['episodes']} episodes, "
+          f"beam {metrics['beam']}, "
           f"kNN {'on' if metrics['knn'] else 'off'}):")
     print("| metric | value |\n|---|---|")
     for key in (*HEADLINE_METRICS, "grounded_parsed"):
@@ -70,7 +75,8 @@ def _caption(args: argparse.Namespace) -> None:
         raise ConfigError(f"--episode {args.episode!r}: write it as DIR:K, e.g. data/default:12")
     result = Captioner(args.run, device=args.device).caption_episode(data_dir, int(index))
     print(result.sentence)
-    print(f"p(collision) = {result.p_collision:.3f}")
+    if result.p_collision is not None:
+        print(f"p(collision) = {result.p_collision:.3f}")
     if args.out:
         result.save(args.out)
         print(f"wrote {args.out}")
@@ -79,8 +85,8 @@ def _caption(args: argparse.Namespace) -> None:
 def _table(args: argparse.Namespace) -> None:
     from bila_model.experiments.table import TableSpec, make_table
 
-    path = make_table(TableSpec(args.data, args.cam, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs,
-                                args.ray))
+    path = make_table(TableSpec(args.data, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs, args.ray,
+                                args.generalisation))
     print(path.read_text(encoding="utf-8"))
     print(f"wrote {path}")
 
@@ -89,6 +95,22 @@ def _base_rates(args: argparse.Namespace) -> None:
     from bila_model.experiments.base_rates import base_rates, write_base_rates
 
     path = write_base_rates(base_rates(args.data, args.pipeline, args.split), args.out)
+    print(path.read_text(encoding="utf-8"))
+    print(f"wrote {path} and its .json")
+
+
+def _cam_report(args: argparse.Namespace) -> None:
+    from bila_model.experiments.cam_report import cam_report, write_cam_report
+
+    path = write_cam_report(cam_report(args.data, args.cam, args.part), args.out)
+    print(path.read_text(encoding="utf-8"))
+    print(f"wrote {path} and its .json")
+
+
+def _stopping(args: argparse.Namespace) -> None:
+    from bila_model.experiments.stopping import compare_stopping, write_stopping
+
+    path = write_stopping(compare_stopping(args.runs), args.out)
     print(path.read_text(encoding="utf-8"))
     print(f"wrote {path} and its .json")
 
@@ -102,8 +124,10 @@ def _device_option(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from bila_model.experiments.table import TableSpec
-    from bila_model.models import METHODS
-    from bila_model.train import TrainOptions
+    from bila_model.models import METHODS, CamConfig
+    from bila_model.models.cam import CAM_MODES
+    from bila_model.train import CAM_SPLITS, STOP_ON, TrainOptions
+    from bila_sim.data import PIPELINES
     from bila_sim.language import LANGS
 
     parser = argparse.ArgumentParser(prog="bila-model", description=__doc__.splitlines()[0])
@@ -112,12 +136,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", choices=("cam", "captioner"))
     p.add_argument("--data", required=True, help="dataset folder written by bila-sim generate")
     p.add_argument("--out", required=True, help="run folder (re-run the same command to resume)")
-    p.add_argument("--cam", help="captioner only: the trained CAM run folder")
+    p.add_argument("--cam", help="captioner only: the trained CAM run folder (not read by nnfcm-no-cam)")
+    p.add_argument("--mode", default=CamConfig.mode, choices=CAM_MODES,
+                   help="CAM only: supervised (map and obstacle heads trained on what is touched) or paper "
+                   "(PonNet's unsupervised attention branch)")
+    p.add_argument("--split", default=CAM_SPLITS[0], choices=CAM_SPLITS, help="CAM only: the CAM split to train on")
+    p.add_argument("--pipeline", default="caption", choices=tuple(PIPELINES),
+                   help="captioner only: the captioning split (its CAM must have been trained on the CAM split "
+                   "that feeds it: cam for caption and caption_mixed)")
     p.add_argument("--method", default=METHODS[0], choices=METHODS, help="captioner only: which captioner")
     p.add_argument("--lang", default=LANGS[0], choices=LANGS, help="captioner only: caption language")
     p.add_argument("--seed", type=int, default=TrainOptions.seed)
     p.add_argument("--epochs", type=int, default=TrainOptions.epochs,
                    help="most epochs (early stopping may end sooner)")
+    p.add_argument("--stop-on", default=TrainOptions.stop_on, choices=STOP_ON,
+                   help="the validation quantity early stopping watches: loss (the training objective) or ce "
+                   "(a captioner's cross-entropy alone)")
     p.add_argument("--limit", type=int, help="use only the first N episodes of each split (quick runs)")
     _device_option(p)
     p.set_defaults(func=_train)
@@ -129,13 +163,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperature", type=float, help="kNN softmax temperature (default: the run's)")
     p.add_argument("--k", type=int, help="kNN neighbours (default: the run's)")
     p.add_argument("--data", help="dataset folder (default: the one the run was trained on)")
+    p.add_argument("--pipeline", help="another captioning split fed by the same CAM split, e.g. caption_mixed "
+                   "(with safe episodes) for a caption run (default: the run's own)")
     _device_option(p)
     p.set_defaults(func=_evaluate)
-    p = sub.add_parser("table", help="the paper's Table 1: 5 methods x seeds, chosen on val, tested on test")
+    p = sub.add_parser("table", help="the paper's Table 1: 5 methods x seeds (each seed its own CAM), the paper's "
+                       "CAM, base rates, generalisation; chosen on val, tested on test")
     p.add_argument("--data", required=True, help="dataset folder")
-    p.add_argument("--cam", required=True, help="the trained CAM run folder")
-    p.add_argument("--runs", default="runs", help="folder of the captioner runs (METHOD-seedS; reused if done)")
-    p.add_argument("--out", default="results", help="folder for table1.md/json, sweep.json, figures")
+    p.add_argument("--runs", default="runs", help="folder of the CAM and captioner runs (NAME-seedS; reused if done)")
+    p.add_argument("--out", default="results", help="folder for table1.md/json, sweep.json, base rates, figures")
     p.add_argument("--seeds", type=int, nargs="+", default=list(TableSpec.seeds))
     p.add_argument("--epochs", type=int, default=TableSpec.epochs)
     p.add_argument("--jobs", type=int, default=TableSpec.jobs, help="runs trained at once, one thread each "
@@ -143,7 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
                    help="run the training and test-decoding jobs as Ray tasks (1 GPU each on a cluster with GPUs, "
                    "else 1 CPU): with no ADDRESS on a new local Ray instance, else on that cluster (host:port, auto, "
-                   "ray://host:10001), whose nodes see --data, --cam and --runs at the same paths; needs bila[ray]")
+                   "ray://host:10001), whose nodes see --data and --runs at the same paths; needs bila[ray]")
+    p.add_argument("--no-generalisation", dest="generalisation", action="store_false",
+                   help="leave out the unseen-room, unseen-objects and caption_mixed (collision) rows and their runs")
     p.set_defaults(func=_table)
     p = sub.add_parser("base-rates", help="score captions that learn nothing (oracle, templates, a geometric rule)")
     p.add_argument("--data", required=True, help="dataset folder")
@@ -152,6 +190,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=("val", "test"))
     p.add_argument("--out", default="results", help="folder for base-rates-PIPELINE-SPLIT.md/json")
     p.set_defaults(func=_base_rates)
+    p = sub.add_parser("cam-report", help="CAM runs' collision and localisation metrics beside rules learning nothing")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--cam", required=True, nargs="+", help="CAM run folders (trained on the same split)")
+    p.add_argument("--part", default="test", choices=("val", "test"))
+    p.add_argument("--out", default="results", help="folder for cam-report-SPLIT-PART.md/json")
+    p.set_defaults(func=_cam_report)
+    p = sub.add_parser("stopping", help="compare runs of one captioner and seed trained with each --stop-on")
+    p.add_argument("--runs", required=True, nargs="+", help="finished captioner runs, each evaluated on val")
+    p.add_argument("--out", default="results", help="folder for early-stopping.md/json")
+    p.set_defaults(func=_stopping)
     p = sub.add_parser("caption", help="caption one stored episode: sentence, p(collision), attention overlay")
     p.add_argument("--run", required=True, help="captioner run folder")
     p.add_argument("--episode", required=True, help="DIR:K, episode K of the dataset in DIR")

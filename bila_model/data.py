@@ -28,12 +28,12 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 import torch
-from torch.nn import functional as F
 from tqdm import tqdm
 
-from bila_sim import DatasetDir, DatasetError, EpisodeRecord, Outcome
+from bila_sim import DatasetDir, DatasetError, EpisodeRecord, Outcome, touched_obstacles
 from bila_sim.data import ShardReader
 from bila_sim.language import LANGS
+from bila_sim.world import obstacles as obstacle_catalogue
 
 if TYPE_CHECKING:
     from bila_model.models import CollisionAttentionModel
@@ -50,6 +50,16 @@ PAD, BOS, EOS, UNK = 0, 1, 2, 3
 SPECIALS = ("<pad>", "<bos>", "<eos>", "<unk>")
 MAX_TOKENS = 64
 """Longest caption kept (tokens, with <bos> and <eos>); longer ones are cut."""
+OBSTACLE_TYPES = tuple(o.name for o in obstacle_catalogue())
+"""The catalogue's obstacle types, the classes of the CAM's type head."""
+CUES = ("placement_on_pixels", "placement_in_box", "placement_near_box", "visible_area", "depth_gap")
+"""Geometric cues of each obstacle (`obstacle_cues`): the share of the planned placement's map on its
+visible pixels, inside its box and inside its box grown by half its size on every side; the share of
+the image its pixels cover; and how much farther its pixels are than the destination under the
+placement's map (metres: the map is the planned box projected into the image, so an obstacle it
+covers may stand in front of it or behind it)."""
+MAP_GRID = 14
+"""Cells per side of the CAM's attention map (its features' resolution, stride 8 at 112 px)."""
 
 
 @dataclass
@@ -293,19 +303,86 @@ IMAGE_KEYS = ("rgbd", "placement", "target")
 """The uint8 images of a batch, scaled to floats by `scale_images`."""
 
 
+def obstacle_cues(placement: np.ndarray, segmentation: np.ndarray, depth: np.ndarray, boxes: np.ndarray,
+                  box_mask: np.ndarray, obstacle_ids: np.ndarray) -> np.ndarray:
+    """`CUES` (N, MAX_OBSTACLES, len(CUES)) float32 of N episodes' placement maps (N, 1, S, S),
+    segmentations (N, S, S), depth channels (N, S, S; uint8 as in `_rgbd`), pixel boxes, box masks and
+    obstacle ids: what the geometric rule of the base rates reads, and more, given to the CAM's obstacle
+    heads as numbers rather than left for a small CNN to rediscover."""
+    n, size = len(placement), placement.shape[-1]
+    cues = np.zeros((n, MAX_OBSTACLES, len(CUES)), np.float32)
+    weight = placement[:, 0].astype(np.float64)
+    metres = depth.astype(np.float64) / 255 * DEPTH_RANGE
+    total = np.maximum(weight.sum(axis=(1, 2)), 1e-9)
+    for i in range(n):
+        ids = segmentation[i].ravel()
+        per_id = np.bincount(ids, weights=weight[i].ravel(), minlength=256)
+        count = np.bincount(ids, minlength=256)
+        depth_of = np.bincount(ids, weights=metres[i].ravel(), minlength=256) / np.maximum(count, 1)
+        under = float((weight[i] * metres[i]).sum() / total[i]) if weight[i].any() else DEPTH_RANGE
+        for slot in np.flatnonzero(box_mask[i]):
+            x1, y1, x2, y2 = boxes[i, slot]
+            w, h = (x2 - x1) / 2, (y2 - y1) / 2
+            inside = np.clip(np.round([x1, y1, x2, y2]).astype(int), 0, size)
+            near = np.clip(np.round([x1 - w, y1 - h, x2 + w, y2 + h]).astype(int), 0, size)
+            inst = obstacle_ids[i, slot]
+            cues[i, slot] = (per_id[inst] / total[i],
+                             weight[i, inside[1]:inside[3], inside[0]:inside[2]].sum() / total[i],
+                             weight[i, near[1]:near[3], near[0]:near[2]].sum() / total[i],
+                             count[inst] / size ** 2, depth_of[inst] - under if count[inst] else 0.0)
+    return cues
+
+
 def image_batch(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
-    """The image inputs of ``rows`` as stored: uint8 images (see `scale_images`), boxes, box mask.
+    """The CAM's inputs of ``rows`` as stored: uint8 images (see `scale_images`), the obstacles' boxes,
+    box mask, box code and `obstacle_cues`.
 
     The images are in C order whatever the arrays' layout, so that the same episodes give the
     same bits whether their arrays were just decoded or read from the cache.
     """
+    boxes = arrays.boxes[rows]
     return {
         "rgbd": torch.from_numpy(np.ascontiguousarray(arrays.rgbd[rows])),
         "placement": torch.from_numpy(np.ascontiguousarray(arrays.placement[rows])),
         "target": torch.from_numpy(np.ascontiguousarray(arrays.target[rows])),
-        "boxes": torch.from_numpy(arrays.boxes[rows]),
+        "boxes": torch.from_numpy(boxes),
         "box_mask": torch.from_numpy(arrays.box_mask[rows]),
+        "box_code": torch.from_numpy(np.stack([box_code(b, arrays.rgbd.shape[-1]) for b in boxes])),
+        "cues": torch.from_numpy(obstacle_cues(arrays.placement[rows], arrays.segmentation[rows],
+                                               arrays.rgbd[rows, 3], boxes, arrays.box_mask[rows],
+                                               arrays.obstacle_ids[rows])),
     }
+
+
+def touched_mask(arrays: EpisodeArrays, row: int, grid: int = MAP_GRID) -> np.ndarray:
+    """(grid, grid) float32: the share of each cell covered by the pixels of the obstacles the
+    episode's outcomes say were touched (all zeros for a safe episode)."""
+    touched = touched_obstacles(arrays.outcomes[int(arrays.index[row])])
+    seg = arrays.segmentation[row]
+    mask = np.isin(seg, list(touched)).astype(np.float32)
+    n = seg.shape[0] // grid
+    return mask.reshape(grid, n, grid, n).mean(axis=(1, 3))
+
+
+def cam_targets(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """What the CAM is trained towards, for ``rows``: the collision ``label`` (B,), the touched
+    obstacles' cover of the map's cells ``mask`` (B, 14, 14), and per obstacle slot whether it is
+    ``touched`` (B, K) and its catalogue ``type`` (B, K; -1 where there is no box, or the instance is
+    not a catalogue obstacle): the simulator's privileged supervision (`CamConfig.mode`)."""
+    touched = np.zeros((len(rows), MAX_OBSTACLES), np.float32)
+    kinds = np.full((len(rows), MAX_OBSTACLES), -1, np.int64)
+    index = {name: i for i, name in enumerate(OBSTACLE_TYPES)}
+    for i, row in enumerate(rows):
+        k = int(arrays.index[row])
+        hit = touched_obstacles(arrays.outcomes[k])
+        for slot in np.flatnonzero(arrays.box_mask[row]):
+            inst = int(arrays.obstacle_ids[row, slot])
+            touched[i, slot] = inst in hit
+            kinds[i, slot] = index.get(arrays.names[k].get(inst, ""), -1)
+    return {"label": torch.from_numpy(arrays.collision[rows].astype(np.float32)),
+            "mask": torch.from_numpy(np.stack([touched_mask(arrays, r) for r in rows])
+                                     if len(rows) else np.zeros((0, MAP_GRID, MAP_GRID), np.float32)),
+            "touched": torch.from_numpy(touched), "type": torch.from_numpy(kinds)}
 
 
 def scale_images(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -340,42 +417,56 @@ def limit_indices(indices: list[int], limit: int | None) -> list[int]:
 def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
                  batch_size: int = 64) -> dict[str, torch.Tensor]:
     """The frozen CAM's outputs the captioner reads, for ``rows`` (float16, in CPU memory), computed in
-    fp32 on the CAM's device."""
+    fp32 on the CAM's device: its feature map, attention map, target feature map, and per obstacle
+    the touch probability and the catalogue type distribution."""
     device = next(cam.parameters()).device
-    out: dict[str, list] = {k: [] for k in ("features", "attention", "target_map", "placement")}
+    out: dict[str, list] = {k: [] for k in ("features", "attention", "target_map", "touch", "types")}
     for r in batches(len(rows), batch_size, None):
-        batch = image_tensors(arrays, rows[r], device)
-        o = cam(batch["rgbd"], batch["placement"], batch["target"])
-        out["features"].append(o.features.half().cpu())
-        out["attention"].append(o.attention.half().cpu())
-        out["target_map"].append(o.target_map.half().cpu())
-        out["placement"].append(F.adaptive_avg_pool2d(batch["placement"], o.attention.shape[-1])[:, 0].half().cpu())
+        o = cam(image_tensors(arrays, rows[r], device))
+        for key, value in (("features", o.features), ("attention", o.attention), ("target_map", o.target_map),
+                           ("touch", torch.sigmoid(o.touch_logit)), ("types", torch.softmax(o.type_logit, -1))):
+            out[key].append(value.half().cpu())
     return {k: torch.cat(v) for k, v in out.items()}
+
+
+def scene_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """What every captioner reads of the scene for ``rows``: the placement map pooled to the CAM map's
+    grid (float16), and the obstacles' boxes, box codes, mask and cues (`image_batch`)."""
+    batch = image_batch(arrays, rows)
+    n = arrays.placement.shape[-1] // MAP_GRID
+    placement = arrays.placement[rows, 0].reshape(len(rows), MAP_GRID, n, MAP_GRID, n).mean(axis=(2, 4)) / 255
+    return {"placement": torch.from_numpy(placement.astype(np.float16)),
+            **{k: batch[k] for k in ("boxes", "box_code", "box_mask", "cues")}}
+
+
+def pixel_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """The images of ``rows`` (uint8), what the "w/o CAM" captioner reads instead of the CAM's outputs:
+    destination RGB-D and placement map stacked (B, 5, S, S), and the target's RGB-D."""
+    return {"pixels": torch.from_numpy(np.concatenate([arrays.rgbd[rows], arrays.placement[rows]], axis=1)),
+            "target_pixels": torch.from_numpy(np.ascontiguousarray(arrays.target[rows]))}
 
 
 @dataclass
 class CaptionData:
-    """Everything a captioner needs of one split, in episode order."""
+    """Everything a captioner needs of one split, in episode order: its inputs (episode-first tensors,
+    the keys of `bila_model.models.nnfcm.VisualTokens`), the references and their token ids."""
 
     index: list[int]
-    features: dict[str, torch.Tensor]
-    boxes: torch.Tensor
-    box_code: torch.Tensor
-    box_mask: torch.Tensor
+    inputs: dict[str, torch.Tensor]
     references: list[list[str]]
     tokens: list[list[list[int]]]
 
 
-def caption_data(arrays: EpisodeArrays, cam: CollisionAttentionModel, indices: list[int], vocab: Vocabulary,
-                 lang: str) -> CaptionData:
+def caption_data(arrays: EpisodeArrays, cam: CollisionAttentionModel | None, indices: list[int],
+                 vocab: Vocabulary, lang: str) -> CaptionData:
+    """The captioner inputs of ``indices``: through the frozen ``cam``, or (None, the "w/o CAM"
+    captioner) the images themselves."""
     rows = arrays.rows(indices)
     refs = [arrays.captions[int(arrays.index[r])][lang] for r in rows]
-    boxes = arrays.boxes[rows]
-    return CaptionData(
-        indices, cam_features(cam, arrays, rows), torch.from_numpy(boxes),
-        torch.from_numpy(np.stack([box_code(b, IMAGE_SIZE) for b in boxes])),
-        torch.from_numpy(arrays.box_mask[rows]), refs,
-        [[vocab.encode(tokenize(t, lang)) for t in episode_refs] for episode_refs in refs])
+    inputs = {**scene_inputs(arrays, rows),
+              **(cam_features(cam, arrays, rows) if cam is not None else pixel_inputs(arrays, rows))}
+    return CaptionData(indices, inputs, refs,
+                       [[vocab.encode(tokenize(t, lang)) for t in episode_refs] for episode_refs in refs])
 
 
 def _pad(sequences: list[list[int]]) -> torch.Tensor:
@@ -384,10 +475,10 @@ def _pad(sequences: list[list[int]]) -> torch.Tensor:
 
 
 def captioner_batch(data: CaptionData, rows: np.ndarray, choice: list[int] | None = None) -> dict[str, torch.Tensor]:
-    """A batch of ``rows``: reference ``choice[i]`` of each (default the first)."""
+    """A batch of ``rows``: its inputs (float16 ones as float32) and reference ``choice[i]`` of each
+    (default the first)."""
     picks = choice or [0] * len(rows)
-    batch = {k: v[rows].float() for k, v in data.features.items()}
-    batch.update(boxes=data.boxes[rows], box_code=data.box_code[rows], box_mask=data.box_mask[rows],
-                 tokens=_pad([data.tokens[r][c] if data.tokens[r] else [BOS]  # no references: a live scene
-                              for r, c in zip(rows, picks, strict=True)]))
+    batch = {k: v[rows].float() if v.dtype == torch.float16 else v[rows] for k, v in data.inputs.items()}
+    batch["tokens"] = _pad([data.tokens[r][c] if data.tokens[r] else [BOS]  # no references: a live scene
+                            for r, c in zip(rows, picks, strict=True)])
     return batch

@@ -21,6 +21,7 @@ from bila_model.data import (
     EpisodeArrays,
     Vocabulary,
     batches,
+    cam_targets,
     caption_data,
     captioner_batch,
     image_tensors,
@@ -30,23 +31,39 @@ from bila_model.data import (
 from bila_model.devices import module_device, resolve, to_device
 from bila_model.distributed import Context, map_batches
 from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
-from bila_model.models import CaptionModel, CollisionAttentionModel, Datastore, DecodeOptions, encode_batch, generate
+from bila_model.models import CaptionModel, CollisionAttentionModel, Datastore, DecodeOptions, generate
 from bila_model.runs import load_cam, load_captioner
-from bila_sim import DatasetDir, touched_obstacles
+from bila_sim import ConfigError, DatasetDir
+from bila_sim.data import PIPELINES
 
 
-def collided_mask(arrays: EpisodeArrays, row: int, size: int) -> np.ndarray:
-    """Pixels (at ``size``) of the obstacles the episode's outcomes say were touched."""
-    touched = touched_obstacles(arrays.outcomes[int(arrays.index[row])])
-    seg = arrays.segmentation[row]
-    mask = np.isin(seg, list(touched)).astype(np.float32)
-    n = seg.shape[0] // size
-    return mask.reshape(size, n, size, n).mean(axis=(1, 3))
+def map_density(attention: np.ndarray, mask: np.ndarray) -> float:
+    """How much a map points at a region: its mean on ``mask`` (weights in [0, 1], e.g. the touched
+    obstacles' cover of each cell) over its mean on the whole image (1.0: no preference; NaN: an
+    empty mask or an all-zero map)."""
+    if mask.sum() <= 0 or attention.mean() <= 0:
+        return float("nan")
+    return float((attention * mask).sum() / mask.sum() / attention.mean())
+
+
+def f1_score(pred: np.ndarray, truth: np.ndarray) -> float:
+    """F1 of boolean predictions ``pred`` against ``truth`` (1.0 when both are empty)."""
+    tp, fp, fn = (pred & truth).sum(), (pred & ~truth).sum(), (~pred & truth).sum()
+    return float(2 * tp / (2 * tp + fp + fn)) if tp + fp + fn else 1.0
 
 
 def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
                 batch_size: int, context: Context | None = None) -> dict[str, float]:
-    """Loss, accuracy, F1, AUROC, and the attention mass on the truly collided objects.
+    """The CAM's loss terms (``loss`` is what early stopping reads), its collision accuracy, F1 and
+    AUROC, and how well it localises the collision:
+
+    * ``density``: the map's mean on the touched obstacles' pixels over its image mean
+      (`map_density`), averaged over the colliding episodes where a touched obstacle is visible;
+      ``attention_on_collided``: the share of the map's mass on those pixels;
+    * supervised mode: ``touch_f1`` over every visible obstacle (probability >= 0.5 against
+      touched), ``touch_auroc``, ``type_accuracy`` (the catalogue type of every visible obstacle), and
+      ``obstacle_accuracy`` / ``obstacle_auroc``: the collision predicted as "some visible obstacle
+      will be touched" (the largest touch probability), beside the perception branch's.
 
     With a ``context`` of several processes, its ranks share the batches and all get the
     numbers of one process.
@@ -54,32 +71,38 @@ def cam_metrics(model: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.
     device = module_device(model)
     chunks = list(batches(len(rows), batch_size, None))
 
-    def one(i: int) -> tuple[float, np.ndarray, list[float]]:
-        r = chunks[i]
-        batch = image_tensors(arrays, rows[r], device)
-        out = model(batch["rgbd"], batch["placement"], batch["target"])
-        label = torch.from_numpy(arrays.collision[rows[r]]).to(device)
-        loss = float(model.loss(out, label)) * len(r)
-        attention = out.attention.float().cpu().numpy()
-        masses = []
-        for a, row in zip(attention, rows[r], strict=True):
-            if arrays.collision[row]:
-                m = collided_mask(arrays, row, a.shape[0])
-                if m.sum() > 0:
-                    masses.append(float((a * m).sum() / max(a.sum(), 1e-9)))
-        return loss, torch.sigmoid(out.logit.float()).cpu().numpy(), masses
+    def one(i: int) -> dict[str, np.ndarray | dict[str, float]]:
+        r = rows[chunks[i]]
+        targets = cam_targets(arrays, r)
+        out = model(image_tensors(arrays, r, device))
+        terms = {k: float(v) * len(r) for k, v in model.loss(out, to_device(targets, device)).items()}
+        attention, masks = out.attention.float().cpu().numpy(), targets["mask"].numpy()
+        colliding = [j for j in range(len(r)) if arrays.collision[r[j]] and masks[j].sum() > 0]
+        visible = targets["type"].numpy() >= 0
+        touch = torch.sigmoid(out.touch_logit.float()).cpu().numpy()
+        return {"terms": terms, "p": torch.sigmoid(out.logit.float()).cpu().numpy(),
+                "density": np.array([map_density(attention[j], masks[j]) for j in colliding]),
+                "mass": np.array([(attention[j] * masks[j]).sum() / max(attention[j].sum(), 1e-9) for j in colliding]),
+                "touch": touch[visible], "touched": targets["touched"].numpy()[visible] > 0.5,
+                "type_right": (out.type_logit.argmax(-1).cpu().numpy() == targets["type"].numpy())[visible],
+                "any_touch": np.where(visible, touch, 0.0).max(axis=1, initial=0.0)}
 
     results = map_batches(context, one, len(chunks))
-    losses = [loss for loss, _, _ in results]
-    probs = [p for _, p, _ in results]
-    masses = [m for _, _, batch_masses in results for m in batch_masses]
-    p = np.concatenate(probs)
+    joined = {k: np.concatenate([res[k] for res in results]) for k in results[0] if k != "terms"}
+    totals = {k: sum(res["terms"][k] for res in results) / len(rows) for k in results[0]["terms"]}
     y = arrays.collision[rows].astype(bool)
-    pred = p >= 0.5
-    tp, fp, fn = (pred & y).sum(), (pred & ~y).sum(), (~pred & y).sum()
-    return {"loss": float(sum(losses) / len(rows)), "accuracy": float((pred == y).mean()),
-            "f1": float(2 * tp / max(2 * tp + fp + fn, 1)), "auroc": _auroc(p, y),
-            "attention_on_collided": float(np.mean(masses)) if masses else float("nan")}
+    pred = joined["p"] >= 0.5
+    metrics = {**totals, "accuracy": float((pred == y).mean()), "f1": f1_score(pred, y),
+               "auroc": auroc(joined["p"], y),
+               "density": float(np.nanmean(joined["density"])) if len(joined["density"]) else float("nan"),
+               "attention_on_collided": float(joined["mass"].mean()) if len(joined["mass"]) else float("nan")}
+    if model.config.supervised:
+        metrics.update(touch_f1=f1_score(joined["touch"] >= 0.5, joined["touched"]),
+                       touch_auroc=auroc(joined["touch"], joined["touched"]),
+                       type_accuracy=float(joined["type_right"].mean()) if len(joined["type_right"]) else float("nan"),
+                       obstacle_accuracy=float(((joined["any_touch"] >= 0.5) == y).mean()),
+                       obstacle_auroc=auroc(joined["any_touch"], y))
+    return metrics
 
 
 def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: DecodeOptions,
@@ -89,7 +112,7 @@ def predict(model: CaptionModel, vocab: Vocabulary, data: CaptionData, options: 
     device = module_device(model)
     out = []
     for r in batches(len(data.index), batch_size, None):
-        enc = encode_batch(model, to_device(captioner_batch(data, r), device))
+        enc = model.encode(to_device(captioner_batch(data, r), device))
         out += [vocab.decode(ids, lang) for ids in generate(model, enc, options, store)]
     return out
 
@@ -108,14 +131,21 @@ class EvalSplit:
 
 
 def load_split(config: dict, vocab: Vocabulary, split: str, data_dir: str | Path | None = None,
-               limit: int | None = None, progress: bool = True, device: torch.device | str | None = None
-               ) -> EvalSplit:
-    """``split`` of the run's caption split (or of ``data_dir``), through the run's frozen CAM (run on
-    ``device``, default the CPU)."""
+               limit: int | None = None, progress: bool = True, device: torch.device | str | None = None,
+               pipeline: str | None = None) -> EvalSplit:
+    """``split`` of the run's captioning split (or of ``pipeline``'s, one fed by the same CAM split:
+    ``caption_mixed`` for a ``caption`` run), of the run's dataset (or of ``data_dir``), through the
+    run's frozen CAM (run on ``device``, default the CPU) when it has one."""
     data_dir = data_dir or config["data"]
-    cam, _ = load_cam(config["cam_run"], device)
+    own = config.get("pipeline", "caption")
+    pipeline = pipeline or own
+    if PIPELINES.get(pipeline) != PIPELINES[own]:
+        feeds = [p for p, c in PIPELINES.items() if c == PIPELINES[own]]
+        raise ConfigError(f"a run of the {own} pipeline is evaluated on {', '.join(feeds)} only (its CAM was "
+                          f"trained on {PIPELINES[own]}), not on {pipeline!r}")
+    cam = load_cam(config["cam_run"], device)[0] if config["cam_run"] is not None else None
     limit = limit if limit is not None else config["limit"]
-    indices = limit_indices(DatasetDir(data_dir).splits()["caption"][split], limit)
+    indices = limit_indices(DatasetDir(data_dir).splits()[pipeline][split], limit)
     arrays = load_arrays(data_dir, indices, progress=progress)
     truth = {}
     for k in indices:
@@ -147,22 +177,26 @@ def score_split(model: CaptionModel, vocab: Vocabulary, store: Datastore | None,
 
 def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str | Path | None = None,
              limit: int | None = None, progress: bool = True, decode: dict | None = None,
-             tag: str | None = None, *, device: str | torch.device | None = "auto") -> dict:
+             tag: str | None = None, *, device: str | torch.device | None = "auto", pipeline: str | None = None
+             ) -> dict:
     """Decode ``split`` with a captioner run and score it; writes predictions and metrics JSON.
 
     Decoding uses the run's options with ``beam`` and any of ``decode``'s
     (``lam``, ``temperature``, ``k``) instead; the files are named
-    ``{predictions,metrics}-{split}-{tag or beam<N>}.json``. The CAM, the captioner and the
-    datastore's search run on ``device`` (``auto``: CUDA when available).
+    ``{predictions,metrics}-{split}-{tag or beam<N>}.json`` (``{pipeline}-{split}-...`` for another
+    ``pipeline`` than the run's, e.g. ``caption_mixed``). The CAM, the captioner and the datastore's
+    search run on ``device`` (``auto``: CUDA when available).
     """
     run = Path(run)
     device = resolve(device)
     model, vocab, config, store = load_captioner(run, device)
     options = DecodeOptions(**{**config["decode"], "beam": beam, **(decode or {})})
-    loaded = load_split(config, vocab, split, data_dir, limit, progress, device)
+    loaded = load_split(config, vocab, split, data_dir, limit, progress, device, pipeline)
     with CaptionScorer() as scorer:
         metrics, per_item, predictions = score_split(model, vocab, store, loaded, options, config["lang"], scorer)
     name = f"{split}-{tag or f'beam{beam}'}"
+    if pipeline not in (None, config.get("pipeline", "caption")):
+        name = f"{pipeline}-{name}"
     (run / f"predictions-{name}.json").write_text(json.dumps(
         [{"episode": int(k), "prediction": predictions[k], "references": refs}
          for k, refs in zip(loaded.keys, loaded.data.references, strict=True)],
@@ -172,7 +206,7 @@ def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str 
     return metrics
 
 
-def _auroc(scores: np.ndarray, labels: np.ndarray) -> float:
+def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
     """Area under the ROC curve (scikit-learn's, ties averaged); NaN when one class is absent."""
     if labels.all() or not labels.any():
         return float("nan")

@@ -26,13 +26,17 @@ from bila_sim.viz import label, write_png
 
 @dataclass
 class CaptionResult:
+    """A caption, and what the CAM says (None for a captioner without one: the "w/o CAM" ablation)."""
+
     sentence: str
-    p_collision: float
-    attention: np.ndarray
+    p_collision: float | None
+    attention: np.ndarray | None
     rgb: np.ndarray
 
     def overlay(self) -> np.ndarray:
-        """The destination RGB with the CAM's attention as a heat map over it."""
+        """The destination RGB with the CAM's attention as a heat map over it (the RGB alone without a CAM)."""
+        if self.attention is None:
+            return self.rgb.copy()
         h, w = self.rgb.shape[:2]
         heat = cv2.resize(self.attention.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         heat = (np.clip(heat / max(float(heat.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
@@ -42,7 +46,9 @@ class CaptionResult:
     def save(self, path: str | Path) -> None:
         """The overlay with the sentence and p(collision) under it, as PNG."""
         image = cv2.resize(self.overlay(), (448, 448), interpolation=cv2.INTER_LINEAR)
-        write_png(path, label(label(image, f"p(collision) = {self.p_collision:.2f}"), self.sentence))
+        if self.p_collision is not None:
+            image = label(image, f"p(collision) = {self.p_collision:.2f}")
+        write_png(path, label(image, self.sentence))
 
 
 class Captioner:
@@ -60,16 +66,18 @@ class Captioner:
         self.model, self.vocab, self.config, self.store = load_captioner(run, self.device)
         if self.store is not None and index != self.store.index:
             self.store = self.store.with_index(index)
-        self.cam, _ = load_cam(self.config["cam_run"], self.device)
+        self.cam = load_cam(self.config["cam_run"], self.device)[0] if self.config["cam_run"] else None
         self.options = DecodeOptions(**self.config["decode"])
 
     def _caption(self, arrays: EpisodeArrays, rgb: np.ndarray) -> CaptionResult:
         k = [int(arrays.index[0])]
         data = caption_data(arrays, self.cam, k, self.vocab, self.config["lang"])
         sentence = predict(self.model, self.vocab, data, self.options, self.store, self.config["lang"])[0]
+        if self.cam is None:
+            return CaptionResult(sentence, None, None, rgb)
         with torch.no_grad():
             batch = image_tensors(arrays, arrays.rows(k), self.device)
-            out = self.cam(batch["rgbd"], batch["placement"], batch["target"])
+            out = self.cam(batch)
         return CaptionResult(sentence, float(torch.sigmoid(out.logit)[0]), out.attention[0].float().cpu().numpy(), rgb)
 
     def caption_episode(self, data_dir: str | Path, index: int) -> CaptionResult:

@@ -43,7 +43,7 @@ class CamAttention:
         inputs = episode_inputs(observation.rgb, observation.depth, observation.segmentation,
                                 observation.target_rgb, observation.target_depth, empty, [])
         batch = image_tensors(as_arrays(inputs), np.array([0]), self.device)
-        attention = self.model(batch["rgbd"], batch["placement"], batch["target"]).attention[0].float().cpu().numpy()
+        attention = self.model(batch).attention[0].float().cpu().numpy()
         h, w = observation.rgb.shape[:2]
         return cv2.resize(attention, (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32)
 

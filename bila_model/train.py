@@ -12,7 +12,8 @@ The loop:
   (the fused kernel: the same update, fewer small ops on a CPU).
 * Early stopping by Prechelt's generalization loss GL(t) = 100 (E_va(t) / E_opt(t) - 1):
   training stops once GL exceeds ``gl_alpha`` (5); the model kept is the one with
-  the lowest validation loss (model selection on validation only, never test).
+  the lowest validation loss (model selection on validation only, never test). Which
+  validation quantity E is, is ``stop_on`` (`STOP_ON`).
 * Every epoch writes ``last.pt`` (model, optimizer, epoch, history and the batch
   generator's state: an interrupted run resumes exactly there), ``best.pt`` (state
   dict of the best epoch), ``log.csv`` and ``curves.png``. Checkpoints are plain state
@@ -57,6 +58,7 @@ from bila_model.data import (
     CaptionData,
     Vocabulary,
     batches,
+    cam_targets,
     caption_data,
     captioner_batch,
     image_batch,
@@ -78,6 +80,7 @@ from bila_model.distributed import (
 )
 from bila_model.evaluate import cam_metrics
 from bila_model.models import (
+    CAMLESS_METHODS,
     KNN_METHODS,
     CamConfig,
     CaptionerConfig,
@@ -88,7 +91,6 @@ from bila_model.models import (
     DecodeOptions,
     build_captioner,
     check_method,
-    encode_batch,
 )
 from bila_model.models.nnfcm import Encoded
 from bila_model.runs import (
@@ -102,6 +104,7 @@ from bila_model.runs import (
     write_config,
 )
 from bila_sim import ConfigError, DatasetDir
+from bila_sim.data import PIPELINES
 from bila_sim.language import tokenize
 
 Batch = dict[str, torch.Tensor]
@@ -116,12 +119,21 @@ class TrainOptions:
     lr: float = 1e-4  # Adam's learning rate (betas 0.9, 0.999)
     gl_alpha: float = 5.0  # stop once Prechelt's generalization loss exceeds this (percent)
     seed: int = 0  # seeds the initialisation, torch's generator and the batch order
+    stop_on: str = "loss"  # the validation quantity of early stopping and model selection (see STOP_ON)
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.gl_alpha <= 0:
             raise ConfigError(f"bad training options {self}: epochs, batch size, lr and alpha must be positive")
         if self.seed < 0:
             raise ConfigError(f"bad training options {self}: the seed must not be negative")
+        if self.stop_on not in STOP_ON:
+            raise ConfigError(f"unknown --stop-on {self.stop_on!r}; valid ones are: {', '.join(STOP_ON)}")
+
+
+STOP_ON = ("loss", "ce")
+"""What early stopping watches on validation: ``loss``, the training objective (for a captioner the
+paper's 0.9 CE + 5 InfoNCE), or ``ce``, a captioner's cross-entropy alone (the InfoNCE can rise while the
+CE, what decoding reads, still falls: results/early-stopping.md compares the two)."""
 
 
 @dataclass
@@ -195,7 +207,7 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
     with "loss" (and any terms to log) for a batch on the model's device; under several
     processes it is called as ``loss_of(batch, shard=shard)`` with this rank's rows and
     returns this rank's shares of the terms (`bila_model.distributed.Shard`).
-    ``validate()`` returns validation metrics with "loss" (the early-stopping quantity),
+    ``validate()`` returns validation metrics with ``options.stop_on`` (the early-stopping quantity),
     the same on every rank. ``context`` is this process's place in a torchrun world
     (default: alone, on the model's device). ``stop_after`` ends this call once that many
     epochs are done in all, the run left resumable (no ``history.json``): for jobs with a
@@ -262,11 +274,15 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
             row = {"epoch": epoch + 1, **{f"train_{k}": v for k, v in means.items()},
                    **{f"val_{k}": v for k, v in val.items()}, "seconds": time.perf_counter() - start,
                    "train_seconds": train_seconds}
-            if val["loss"] < history.best_val:
-                history.best_val, history.best_epoch = val["loss"], epoch + 1
+            if options.stop_on not in val:
+                raise ConfigError(f"--stop-on {options.stop_on} is not a validation quantity of this model "
+                                  f"(it has {', '.join(val)})")
+            watched = val[options.stop_on]
+            if watched < history.best_val:
+                history.best_val, history.best_epoch = watched, epoch + 1
                 if main:
                     save_atomic(cpu_state(model), run / "best.pt")
-            row["gl"] = generalization_loss(val["loss"], history.best_val)
+            row["gl"] = generalization_loss(watched, history.best_val)
             history.epochs.append(row)
             if row["gl"] > options.gl_alpha:
                 history.stopped = f"generalization loss {row['gl']:.1f} > {options.gl_alpha} after epoch {epoch + 1}"
@@ -326,20 +342,22 @@ def _fit_to_best(model: torch.nn.Module, run: Path, options: TrainOptions, n_tra
 # ---- CAM ---------------------------------------------------------------------------------
 def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limit: int | None = None,
               progress: bool = True, *, device: str | torch.device | None = "auto",
-              cam_config: CamConfig | None = None, stop_after: int | None = None) -> dict:
-    """Train the CAM on the ``cam`` split (every episode); returns its test metrics.
+              cam_config: CamConfig | None = None, split: str = "cam", stop_after: int | None = None) -> dict:
+    """Train the CAM on ``split`` (default ``cam``: every episode; ``cam_unseen_room`` and
+    ``cam_unseen_objects`` feed the generalisation pipelines); returns its test metrics.
 
     ``device``: ``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N``. Under
     torchrun the processes share each batch and rank 0 writes the run and returns the
-    metrics (the other ranks return ``{}``). ``cam_config``: the model's size (default
-    `CamConfig()`). ``stop_after``: see `fit`; the result is then ``{"paused_after_epoch": E}``.
+    metrics (the other ranks return ``{}``). ``cam_config``: the model's size and mode (default
+    `CamConfig()`, supervised). ``stop_after``: see `fit`; the result is then ``{"paused_after_epoch": E}``.
     """
     run = Path(run)
     with session(device) as context:
-        splits = DatasetDir(data_dir).splits()["cam"]
+        splits = _split(data_dir, split, CAM_SPLITS)
         parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
-        config = {"kind": "cam", "data": str(Path(data_dir).resolve()), "cam": (cam_config or CamConfig()).to_dict(),
-                  "train": asdict(options), "limit": limit, "image_size": IMAGE_SIZE}
+        config = {"kind": "cam", "data": str(Path(data_dir).resolve()), "split": split,
+                  "cam": (cam_config or CamConfig()).to_dict(), "train": asdict(options), "limit": limit,
+                  "image_size": IMAGE_SIZE}
         on_main(context, write_config, run, config)
         with main_first(context):  # rank 0 decodes and caches the arrays, the others read the cache
             arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress and context.is_main)
@@ -348,14 +366,13 @@ def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limi
         rows = {p: arrays.rows(v) for p, v in parts.items()}
 
         def make_batch(r: np.ndarray, rng: np.random.Generator) -> dict:
-            batch = image_batch(arrays, rows["train"][r])  # uint8: scaled after the move to the device
-            batch["label"] = torch.from_numpy(arrays.collision[rows["train"][r]])
-            return batch
+            picked = rows["train"][r]  # uint8 images: scaled after the move to the device
+            return {**image_batch(arrays, picked), **{f"truth_{k}": v for k, v in cam_targets(arrays, picked).items()}}
 
         def loss_of(batch: dict, shard: Shard | None = None) -> dict:
             batch = scale_images(batch)
-            out = model(batch["rgbd"], batch["placement"], batch["target"])
-            return {"loss": model.loss(out, batch["label"], shard)}
+            targets = {k.removeprefix("truth_"): v for k, v in batch.items() if k.startswith("truth_")}
+            return model.loss(model(batch), targets, shard)
 
         def validate() -> dict:
             return cam_metrics(model, arrays, rows["val"], options.batch_size, context)
@@ -370,6 +387,16 @@ def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limi
         return metrics
 
 
+CAM_SPLITS = ("cam", "cam_unseen_room", "cam_unseen_objects")
+"""The splits a CAM trains on."""
+
+
+def _split(data_dir: str | Path, name: str, valid: tuple[str, ...]) -> dict[str, list[int]]:
+    if name not in valid:
+        raise ConfigError(f"unknown split {name!r}; valid ones are: {', '.join(valid)}")
+    return DatasetDir(data_dir).splits()[name]
+
+
 # ---- captioner -------------------------------------------------------------------------
 def _captioner_config(vocab_size: int, overrides: dict | None) -> CaptionerConfig:
     names = {f.name for f in fields(CaptionerConfig)} - {"vocab_size"}
@@ -380,23 +407,39 @@ def _captioner_config(vocab_size: int, overrides: dict | None) -> CaptionerConfi
     return CaptionerConfig(vocab_size=vocab_size, **(overrides or {}))
 
 
-def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, options: TrainOptions,
+def train_captioner(data_dir: str | Path, cam_run: str | Path | None, run: str | Path, options: TrainOptions,
                     method: str = "nnfcm", lang: str = "en", limit: int | None = None,
                     progress: bool = True, *, device: str | torch.device | None = "auto",
-                    captioner_config: dict | None = None, stop_after: int | None = None) -> dict:
-    """Train a captioner on the ``caption`` split with the frozen CAM; build its datastore.
+                    captioner_config: dict | None = None, pipeline: str = "caption",
+                    stop_after: int | None = None) -> dict:
+    """Train a captioner on ``pipeline``'s captioning split with the frozen CAM; build its datastore.
 
-    ``device`` and torchrun as in `train_cam` (rank 0 builds the datastore and returns the
-    summary; the other ranks return ``{}``). ``captioner_config``: `CaptionerConfig` fields to
-    change (e.g. ``{"dropout": 0.0}``; the vocabulary size comes from the data).
-    ``stop_after``: see `fit`.
+    ``pipeline``: ``caption`` (the paper's), ``caption_mixed`` (safe episodes too: the captioner learns
+    to say that nothing will be hit), ``unseen_room`` or ``unseen_objects``; the CAM run must
+    have been trained on the CAM split that feeds it (``bila_sim.data.PIPELINES``), so that no
+    evaluation image was a CAM training image. ``cam_run`` is not read by ``nnfcm-no-cam``, which has
+    no CAM (None is then allowed). ``device`` and torchrun as in `train_cam` (rank 0 builds the
+    datastore and returns the summary; the other ranks return ``{}``). ``captioner_config``:
+    `CaptionerConfig` fields to change (e.g. ``{"dropout": 0.0}``; the vocabulary size comes from the
+    data). ``stop_after``: see `fit`.
     """
     check_method(method)  # before any work
     run = Path(run)
+    if pipeline not in PIPELINES:
+        raise ConfigError(f"unknown captioning pipeline {pipeline!r}; valid ones are: {', '.join(PIPELINES)}")
     with session(device) as context:
         device = context.device
-        cam, cam_config = load_cam(cam_run, device)
-        splits = DatasetDir(data_dir).splits()["caption"]
+        cam = None
+        if method not in CAMLESS_METHODS:
+            if cam_run is None:
+                raise ConfigError(f"{method} reads a trained CAM: give its run folder (--cam)")
+            cam, cam_config = load_cam(cam_run, device)
+            if cam_config.get("split", "cam") != PIPELINES[pipeline]:
+                raise ConfigError(f"the CAM run {cam_run} was trained on {cam_config.get('split', 'cam')!r}, but the "
+                                  f"{pipeline} pipeline needs one trained on {PIPELINES[pipeline]!r} (its test "
+                                  "episodes would be CAM training images): train one with --split "
+                                  f"{PIPELINES[pipeline]}")
+        splits = DatasetDir(data_dir).splits()[pipeline]
         parts = {p: limit_indices(splits[p], limit) for p in ("train", "val", "test")}
         with main_first(context):
             arrays = load_arrays(data_dir, sorted(set().union(*parts.values())), progress=progress and context.is_main)
@@ -406,8 +449,8 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path, run: str | Path, 
         seed_everything(options.seed)
         model = build_captioner(method, model_config).to(device)
         config = {"kind": "captioner", "method": method, "lang": lang, "data": str(Path(data_dir).resolve()),
-                  "cam_run": str(Path(cam_run).resolve()), "model": model.config.to_dict(), "train": asdict(options),
-                  "limit": limit,
+                  "pipeline": pipeline, "cam_run": str(Path(cam_run).resolve()) if cam is not None else None,
+                  "model": model.config.to_dict(), "train": asdict(options), "limit": limit,
                   "decode": asdict(DecodeOptions() if method in KNN_METHODS else DecodeOptions(lam=0.0))}
         on_main(context, write_config, run, config)
         finished = on_main(context, finished_run, run, method)
@@ -457,7 +500,7 @@ def build_datastore(model: CaptionModel, data: CaptionData, batch_size: int = 32
             rows = np.array([i for i in r if ref < len(data.tokens[i])])
             batch = to_device(captioner_batch(data, rows, [ref] * len(rows)), device)
             if encoded is None or not np.array_equal(encoded[0], rows):
-                encoded = rows, encode_batch(model, batch)
+                encoded = rows, model.encode(batch)
             _, z = model.decode(encoded[1], batch["tokens"][:, :-1])
             gold = batch["tokens"][:, 1:]
             keep = gold != PAD

@@ -75,7 +75,7 @@ def cam_overlay(cam_run: str | Path, data_dir: str | Path, episode: int, rgb: np
     arrays = load_arrays(data_dir, [episode], progress=False, cache=False)
     with torch.no_grad():
         batch = image_tensors(arrays, arrays.rows([episode]))
-        out = cam(batch["rgbd"], batch["placement"], batch["target"])
+        out = cam(batch)
     p = float(torch.sigmoid(out.logit)[0])
     return CaptionResult("", p, out.attention[0].numpy(), rgb).overlay(), p  # no sentence: only its overlay
 

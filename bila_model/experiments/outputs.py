@@ -61,7 +61,7 @@ def cam_outputs(cam_run: str | Path, data_dir: str | Path, episodes: list[int], 
     bar = tqdm(total=len(rows), unit="ep", desc="CAM outputs", disable=not progress)
     for r in batches(len(rows), batch_size, None):
         batch = image_tensors(arrays, rows[r])
-        result = cam(batch["rgbd"], batch["placement"], batch["target"])
+        result = cam(batch)
         probs = torch.sigmoid(result.logit).numpy()
         for row, p, attention in zip(rows[r], probs, result.attention.numpy(), strict=True):
             out.append({"episode": int(arrays.index[row]), "collision": bool(arrays.collision[row]),
@@ -83,17 +83,19 @@ def write_outputs(run: str | Path, split: str = "test", data_dir: str | Path | N
     data_dir = Path(data_dir or config["data"])
     limit = limit if limit is not None else config.get("limit")
     evaluations = _predictions(run, split)
-    episodes = limit_indices(DatasetDir(data_dir).splits()["caption"][split], limit)
+    episodes = limit_indices(DatasetDir(data_dir).splits()[config.get("pipeline", "caption")][split], limit)
     extra = sorted({int(r["episode"]) for rows in evaluations.values() for r in rows} - set(episodes))
     episodes = [*episodes, *extra]
     if not episodes:
         raise ConfigError(f"the {split} split of {data_dir}'s caption split is empty: nothing to write")
     written = []
-    path = run / f"cam-{split}.json"
-    path.write_text(json.dumps({"run": str(run), "cam_run": config["cam_run"], "data": str(data_dir), "split": split,
-                                "episodes": cam_outputs(config["cam_run"], data_dir, episodes, progress=progress)})
-                    + "\n", encoding="utf-8")
-    written.append(path)
+    if config["cam_run"] is not None:  # the "w/o CAM" captioner has none
+        path = run / f"cam-{split}.json"
+        path.write_text(json.dumps({"run": str(run), "cam_run": config["cam_run"], "data": str(data_dir),
+                                    "split": split, "episodes": cam_outputs(config["cam_run"], data_dir, episodes,
+                                                                            progress=progress)})
+                        + "\n", encoding="utf-8")
+        written.append(path)
     truth = load_ground_truth(data_dir, episodes) if evaluations else {}
     for name, rows in evaluations.items():
         metrics_path = run / f"metrics-{name}.json"

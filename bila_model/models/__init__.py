@@ -12,12 +12,15 @@ from bila_model.models.baselines import RFCM, SAT
 from bila_model.models.cam import CamConfig, CollisionAttentionModel
 from bila_model.models.decode import DecodeOptions, generate
 from bila_model.models.knn import Datastore, DatastoreBuilder
-from bila_model.models.nnfcm import NNFCM, CaptionerConfig, CaptionModel, encode_batch
+from bila_model.models.nnfcm import NNFCM, CaptionerConfig, CaptionModel
 from bila_sim.errors import ConfigError
 
 METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam", "rfcm", "sat")
 """Captioners: the full model, its two ablations, and the paper's two baselines."""
 
+
+CAMLESS_METHODS = ("nnfcm-no-cam",)
+"""Methods that read no CAM: the images themselves (`bila_model.models.nnfcm.VisualTokens`)."""
 
 KNN_METHODS = ("nnfcm", "nnfcm-no-cam")
 """Methods that decode with the NNCM's datastore (``nnfcm-no-nncm`` is NNFCM with lambda = 0)."""
@@ -38,6 +41,6 @@ def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
     return NNFCM(dataclasses.replace(config, use_cam=method != "nnfcm-no-cam"))
 
 
-__all__ = ["KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig", "CaptionModel", "CaptionerConfig",
-           "CollisionAttentionModel", "Datastore", "DatastoreBuilder", "DecodeOptions", "build_captioner",
-           "check_method", "encode_batch", "generate"]
+__all__ = ["CAMLESS_METHODS", "KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig", "CaptionModel",
+           "CaptionerConfig", "CollisionAttentionModel", "Datastore", "DatastoreBuilder", "DecodeOptions",
+           "build_captioner", "check_method", "generate"]

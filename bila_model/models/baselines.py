@@ -1,8 +1,9 @@
 """The paper's baselines, read top to bottom: SAT and RFCM.
 
-Both read the same `VisualTokens` as NNFCM (the frozen CAM encoder's features,
-the placement map, the target, the obstacle boxes), with the CAM's attention
-map zeroed, and neither has the InfoNCE term nor the kNN datastore. They share
+Both read the same `VisualTokens` as NNFCM (the frozen CAM's features, map and obstacle
+heads' outputs, the placement map, the target, the obstacle boxes and cues: every method
+gets the same inputs, so that the table compares architectures), and neither has the
+InfoNCE term nor the kNN datastore. They share
 NNFCM's interface (`encode` once, `decode` over a prefix, `forward` for the
 teacher-forced loss), so one training loop, one decoder and one evaluation
 serve all methods.
@@ -24,7 +25,6 @@ and sizes, as in the object relation transformer), and a transformer decoder
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -41,7 +41,6 @@ from bila_model.models.nnfcm import (
     VisualTokens,
     attend,
     attend_appending,
-    encode_batch,
     key_padding,
     memory_keys,
     token_cross_entropy,
@@ -54,10 +53,6 @@ ATTENTION_REGULARISER = 1.0
 """Weight of SAT's doubly stochastic attention term (Xu et al. use 1)."""
 
 
-def _without_cam(config: CaptionerConfig) -> CaptionerConfig:
-    return dataclasses.replace(config, use_cam=False)
-
-
 # ---- SAT ----------------------------------------------------------------------------------
 class SAT(nn.Module):
     ddp_find_unused_parameters = True
@@ -66,9 +61,9 @@ class SAT(nn.Module):
 
     def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
         super().__init__()
-        self.config = _without_cam(config)
+        self.config = config
         d = config.d_model
-        self.tokens = VisualTokens(self.config, image_size)
+        self.tokens = VisualTokens(config, image_size)
         self.embed = nn.Embedding(config.vocab_size, d, padding_idx=PAD)
         self.init_h = nn.Linear(d, d)
         self.init_c = nn.Linear(d, d)
@@ -82,11 +77,9 @@ class SAT(nn.Module):
         self.drop = nn.Dropout(config.dropout)
         self.head = nn.Linear(d, config.vocab_size)
 
-    def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
-               target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
-               box_mask: torch.Tensor) -> Encoded:
+    def encode(self, inputs: dict[str, torch.Tensor]) -> Encoded:
         """Annotation vectors: the image grid and the target tokens (SAT reads grid features only)."""
-        image, target, _, _ = self.tokens(features, attention, placement, target_map, boxes, box_code, box_mask)
+        image, target, _, _ = self.tokens(inputs)
         memory = torch.cat([image, target], dim=1)
         pad = torch.zeros(memory.shape[:2], dtype=torch.bool, device=memory.device)
         return Encoded(memory, pad, memory[:, :0], memory.mean(1))
@@ -137,7 +130,7 @@ class SAT(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""
-        enc = encode_batch(self, batch)
+        enc = self.encode(batch)
         tokens = batch["tokens"]
         logits, _, alphas = self.run(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:], shard)
@@ -212,10 +205,10 @@ class RelationalLayer(nn.Module):
 class RFCM(nn.Module):
     def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
         super().__init__()
-        self.config = _without_cam(config)
+        self.config = config
         self.image_size = image_size
         d = config.d_model
-        self.tokens = VisualTokens(self.config, image_size)
+        self.tokens = VisualTokens(config, image_size)
         self.kind = nn.Parameter(torch.zeros(3, d))  # image / target / obstacle token type
         self.encoder = nn.ModuleList(RelationalLayer(d, config.heads, config.ff, config.dropout)
                                      for _ in range(config.n_encoder))
@@ -228,11 +221,9 @@ class RFCM(nn.Module):
         nn.init.normal_(self.kind, std=0.02)
         nn.init.normal_(self.text_pos, std=0.02)
 
-    def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
-               target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
-               box_mask: torch.Tensor) -> Encoded:
-        image, target, obstacles, obstacle_pad = self.tokens(features, attention, placement, target_map, boxes,
-                                                             box_code, box_mask)
+    def encode(self, inputs: dict[str, torch.Tensor]) -> Encoded:
+        image, target, obstacles, obstacle_pad = self.tokens(inputs)
+        boxes = inputs["boxes"]
         x = torch.cat([image + self.kind[0], target + self.kind[1], obstacles + self.kind[2]], dim=1)
         no_pad = torch.zeros(x.shape[0], image.shape[1] + target.shape[1], dtype=torch.bool, device=x.device)
         pad = torch.cat([no_pad, obstacle_pad], dim=1)
@@ -278,7 +269,7 @@ class RFCM(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
         """Teacher-forced loss terms; with ``shard``, this rank's shares (see `bila_model.distributed`)."""
-        enc = encode_batch(self, batch)
+        enc = self.encode(batch)
         tokens = batch["tokens"]
         logits, _ = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:], shard)

@@ -38,7 +38,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from bila_model.data import PAD
+from bila_model.data import CUES, OBSTACLE_TYPES, PAD
+from bila_model.models.regions import roi_pool
 
 if TYPE_CHECKING:  # only the type: a shard's methods do the collectives
     from bila_model.distributed import Shard
@@ -60,7 +61,7 @@ class CaptionerConfig:
     n_decoder: int = 2  # CAMD layers (the paper's N_d)
     max_len: int = 64  # positions of the text embedding (longest caption, with <bos> / <eos>)
     dropout: float = 0.1
-    use_cam: bool = True  # False: the "w/o CAM" ablation, the attention map channel is zeroed
+    use_cam: bool = True  # False: the "w/o CAM" ablation, tokens from the images, no CAM at all
     lambda_ce: float = 0.9  # weight of the cross-entropy in the loss (the paper's)
     lambda_nce: float = 5.0  # weight of the symmetric InfoNCE in the loss (the paper's)
 
@@ -73,25 +74,6 @@ def key_padding(pad: torch.Tensor | None) -> torch.Tensor | None:
     reshape a mask of no rows, and there is nothing to mask (under torchrun a rank's share of a last
     batch may be empty, and it still runs its forward and backward with the others)."""
     return pad if pad is not None and pad.shape[0] else None
-
-
-def roi_pool(features: torch.Tensor, boxes: torch.Tensor, image_size: int, grid: int = 2) -> torch.Tensor:
-    """Bilinear region features (B, K, C * grid * grid) of pixel ``boxes`` (B, K, 4) on ``features``.
-
-    Samples a ``grid`` x ``grid`` lattice of cell centres inside each box with
-    ``grid_sample`` (align_corners=False), the few ops of RoIAlign that are needed
-    here without torchvision.
-    """
-    b, k, _ = boxes.shape
-    c = features.shape[1]
-    steps = (torch.arange(grid, dtype=boxes.dtype, device=boxes.device) + 0.5) / grid
-    x = boxes[..., 0:1] + (boxes[..., 2:3] - boxes[..., 0:1]) * steps  # (B, K, grid)
-    y = boxes[..., 1:2] + (boxes[..., 3:4] - boxes[..., 1:2]) * steps
-    gx = x[:, :, None, :].expand(b, k, grid, grid)
-    gy = y[:, :, :, None].expand(b, k, grid, grid)
-    lattice = torch.stack([gx, gy], dim=-1) / image_size * 2 - 1  # normalised to [-1, 1]
-    sampled = F.grid_sample(features, lattice.reshape(b, k * grid, grid, 2), align_corners=False)
-    return sampled.reshape(b, c, k, grid, grid).permute(0, 2, 1, 3, 4).reshape(b, k, c * grid * grid)
 
 
 class CrossBlock(nn.Module):
@@ -198,11 +180,31 @@ def attend_appending(attn: nn.MultiheadAttention, x: torch.Tensor, state: dict[s
     return attn.out_proj(out.transpose(1, 2).reshape(x.shape))
 
 
-class VisualTokens(nn.Module):
-    """The tokens every captioner reads, made from the frozen CAM's outputs (step 1 above).
+CAM_INPUTS = ("features", "attention", "target_map", "touch", "types")
+"""The frozen CAM's outputs a captioner reads (`bila_model.data.cam_features`)."""
+PIXEL_INPUTS = ("pixels", "target_pixels")
+"""What the "w/o CAM" captioner reads instead: the images themselves (uint8)."""
+SCENE_INPUTS = ("placement", "boxes", "box_code", "box_mask", "cues")
+"""What every captioner reads of the scene: the placement map (14 x 14), the obstacles' pixel boxes,
+box codes, mask and geometric cues (`bila_model.data.obstacle_cues`)."""
+PATCH = 16
+"""Pixels per side of an image patch of the "w/o CAM" captioner (112 / 16 = `IMAGE_GRID`)."""
 
-    Shared by NNFCM and the baselines (RFCM, SAT) so that all methods see the same
-    inputs and features; ``use_cam=False`` zeroes the attention map channel.
+
+class VisualTokens(nn.Module):
+    """The tokens every captioner reads (step 1 above), shared by NNFCM and the baselines (RFCM, SAT)
+    so that all methods see the same inputs.
+
+    With the CAM (``use_cam``): image tokens of [features, attention, placement] pooled to 7x7; target
+    tokens of the target feature map pooled to 4x4; obstacle tokens of the region features in each box,
+    the map inside it, its box code, its geometric cues and what the CAM's obstacle heads say of it
+    (touch probability, catalogue type distribution: identity and, through the catalogue, attributes).
+
+    Without (the "w/o CAM" ablation): no CAM at all, neither its features nor its map nor its
+    obstacle heads. The images are cut into patches and embedded linearly (a ViT-style stem trained with
+    the captioner): 16 px patches of RGB-D + placement for the 7x7 image tokens, 28 px patches of the
+    target's RGB-D for the 4x4 target tokens, and for the obstacles the pixels in their boxes (4x4
+    bilinear samples) with the same box codes and cues.
     """
 
     def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
@@ -210,33 +212,56 @@ class VisualTokens(nn.Module):
         self.use_cam = config.use_cam
         self.image_size = image_size
         c, d = config.feature_channels, config.d_model
-        self.image_proj = nn.Linear(c + 2, d)
+        geometry = 7 + len(CUES)
+        if self.use_cam:
+            self.image_proj = nn.Linear(c + 2, d)
+            self.target_proj = nn.Linear(c, d)
+            self.obstacle_proj = nn.Linear(c * 4 + 4 + geometry + 1 + len(OBSTACLE_TYPES), d)
+        else:
+            self.image_proj = nn.Linear(5 * PATCH * PATCH, d)
+            self.target_proj = nn.Linear(4 * (image_size // 4) ** 2, d)
+            self.obstacle_proj = nn.Linear(5 * 16 + geometry, d)
         self.image_pos = nn.Parameter(torch.zeros(1, IMAGE_GRID * IMAGE_GRID, d))
-        self.target_proj = nn.Linear(c, d)
-        self.obstacle_proj = nn.Linear(c * 4 + 7, d)
         nn.init.normal_(self.image_pos, std=0.02)
 
-    def forward(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
-                target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor, box_mask: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """features (B, C, 14, 14); attention, placement (B, 14, 14); target_map (B, C, 14, 14);
-        boxes (B, K, 4) pixels; box_code (B, K, 7); box_mask (B, K) True where a box exists.
+    def forward(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``inputs``: `SCENE_INPUTS` and either `CAM_INPUTS` or `PIXEL_INPUTS`. Shapes: features and
+        target_map (B, C, 14, 14); attention, placement (B, 14, 14); touch (B, K); types (B, K, types);
+        pixels (B, 5, 112, 112) and target_pixels (B, 4, 112, 112) uint8; boxes (B, K, 4) pixels;
+        box_code (B, K, 7); box_mask (B, K) True where a box exists; cues (B, K, len(CUES)).
 
         Returns image (B, 49, d), target (B, 16, d), obstacle (B, K, d) tokens and the
         obstacles' padding mask (B, K), True where there is no box.
         """
-        if not self.use_cam:
-            attention = torch.zeros_like(attention)
-        grid = torch.cat([features, attention[:, None], placement[:, None]], dim=1)
-        grid = F.adaptive_avg_pool2d(grid, IMAGE_GRID)
-        image = self.image_proj(grid.flatten(2).transpose(1, 2)) + self.image_pos
-        target = self.target_proj(F.adaptive_avg_pool2d(target_map, 4).flatten(2).transpose(1, 2))
-        regions = roi_pool(features, boxes, self.image_size)
-        obstacles = self.obstacle_proj(torch.cat([regions, box_code], dim=-1))
+        boxes = inputs["boxes"]
+        geometry = torch.cat([inputs["box_code"], inputs["cues"]], dim=-1)
+        if self.use_cam:
+            features, attention = inputs["features"], inputs["attention"]
+            grid = torch.cat([features, attention[:, None], inputs["placement"][:, None]], dim=1)
+            image = F.adaptive_avg_pool2d(grid, IMAGE_GRID).flatten(2).transpose(1, 2)
+            target = F.adaptive_avg_pool2d(inputs["target_map"], 4).flatten(2).transpose(1, 2)
+            regions = torch.cat([roi_pool(features, boxes, self.image_size),
+                                 roi_pool(attention[:, None], boxes, self.image_size),
+                                 geometry, inputs["touch"][..., None], inputs["types"]], dim=-1)
+        else:
+            pixels = inputs["pixels"].float() / 255.0
+            image = patches(pixels, PATCH)
+            target = patches(inputs["target_pixels"].float() / 255.0, self.image_size // 4)
+            regions = torch.cat([roi_pool(pixels, boxes, self.image_size, grid=4), geometry], dim=-1)
+        image = self.image_proj(image) + self.image_pos
+        target = self.target_proj(target)
+        obstacles = self.obstacle_proj(regions)
         # An episode may see no obstacle at all: keep one always-valid slot for attention.
-        pad = ~box_mask
+        pad = ~inputs["box_mask"]
         pad[:, 0] = False
         return image, target, obstacles, pad
+
+
+def patches(images: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, C, H, W) -> (B, H/size * W/size, C * size * size): non-overlapping patches, row by row."""
+    b, c, h, w = images.shape
+    n = (h // size) * (w // size)  # not -1 in the reshape: a batch may have no rows (a rank's empty share)
+    return F.unfold(images, size, stride=size).transpose(1, 2).reshape(b, n, c * size * size)
 
 
 class CaptionModel(Protocol):
@@ -244,9 +269,9 @@ class CaptionModel(Protocol):
 
     config: CaptionerConfig
 
-    def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
-               target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
-               box_mask: torch.Tensor) -> Encoded: ...
+    def encode(self, inputs: dict[str, torch.Tensor]) -> Encoded:
+        """The encoder's output for a batch of `VisualTokens` inputs (and anything else, e.g. ``tokens``)."""
+        ...
 
     def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (B, T, V) and the states the datastore keys on (B, T, d)."""
@@ -294,12 +319,9 @@ class NNFCM(nn.Module):
         nn.init.normal_(self.text_pos, std=0.02)
 
     # ---- encoder --------------------------------------------------------------
-    def encode(self, features: torch.Tensor, attention: torch.Tensor, placement: torch.Tensor,
-               target_map: torch.Tensor, boxes: torch.Tensor, box_code: torch.Tensor,
-               box_mask: torch.Tensor) -> Encoded:
-        """The CAIE over the visual tokens (arguments as `VisualTokens.forward`)."""
-        image, target, obstacles, pad = self.tokens(features, attention, placement, target_map, boxes, box_code,
-                                                    box_mask)
+    def encode(self, inputs: dict[str, torch.Tensor]) -> Encoded:
+        """The CAIE over the visual tokens (``inputs`` as `VisualTokens.forward`)."""
+        image, target, obstacles, pad = self.tokens(inputs)
         for image_block, obstacle_block in zip(self.caie_image, self.caie_obstacle, strict=True):
             image = image_block(image, target)
             obstacles = obstacle_block(obstacles, target, pad)
@@ -370,7 +392,7 @@ class NNFCM(nn.Module):
         With ``shard`` (several processes), ``batch`` is this rank's rows of a global batch and
         each term is this rank's share of the global batch's (see `bila_model.distributed`).
         """
-        enc = encode_batch(self, batch)
+        enc = self.encode(batch)
         tokens = batch["tokens"]
         logits, _ = self.decode(enc, tokens[:, :-1])
         ce = token_cross_entropy(logits, tokens[:, 1:], shard)
@@ -385,15 +407,6 @@ class NNFCM(nn.Module):
         keep = (tokens != PAD).unsqueeze(-1).float()
         text = (self.text_features(tokens) * keep).sum(1) / keep.sum(1)
         return self.image_vec(enc.image_vector), self.text_vec(text)
-
-
-INPUTS = ("features", "attention", "placement", "target_map", "boxes", "box_code", "box_mask")
-"""The batch keys every captioner's ``encode`` takes, in order (see `VisualTokens.forward`)."""
-
-
-def encode_batch(model: CaptionModel, batch: dict[str, torch.Tensor]) -> Encoded:
-    """``model.encode`` of a batch dict holding `INPUTS` (and anything else, e.g. ``tokens``)."""
-    return model.encode(*(batch[k] for k in INPUTS))
 
 
 def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor, shard: Shard | None = None) -> torch.Tensor:

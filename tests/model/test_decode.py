@@ -3,10 +3,11 @@ finished hypotheses, searches that cannot change the argmax) leaves the tokens a
 
 import pytest
 import torch
+from inputs import random_inputs
 from torch.nn import functional as F
 
 from bila_model.data import BOS
-from bila_model.models import build_captioner, encode_batch
+from bila_model.models import build_captioner
 from bila_model.models.decode import DecodeOptions, _greedy_choice, generate, plain_greedy
 from bila_model.models.knn import Datastore
 from bila_model.models.nnfcm import CaptionerConfig
@@ -19,19 +20,14 @@ METHODS = ("nnfcm", "rfcm", "sat")
 def _features(b: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
     """Random CAM outputs for ``b`` episodes, with obstacle slots that are padding in some of them (features
     of a large spread, so that a random model's captions differ between episodes)."""
-    boxes = torch.tensor([[10.0, 10.0, 40.0, 40.0], [50.0, 20.0, 90.0, 70.0], [0.0, 60.0, 30.0, 100.0]])
-    return {"features": torch.randn(b, 64, 14, 14, generator=generator) * 10,
-            "attention": torch.rand(b, 14, 14, generator=generator),
-            "placement": torch.rand(b, 14, 14, generator=generator),
-            "target_map": torch.randn(b, 64, 14, 14, generator=generator) * 10,
-            "boxes": boxes.repeat(b, 1, 1), "box_code": torch.rand(b, 3, 7, generator=generator),
-            "box_mask": torch.rand(b, 3, generator=generator) < 0.6}
+    return random_inputs(b, generator, box_mask=torch.rand(b, 3, generator=generator) < 0.6, spread=10.0)
 
 
 def _model(method: str):
     """A random tiny captioner in eval mode, its weight matrices doubled: its captions end at different
-    steps, and its distributions range from flat to peaked (sure steps, which adaptive retrieval skips)."""
-    torch.manual_seed(0)
+    steps, and its distributions range from flat to peaked (sure steps, which adaptive retrieval skips);
+    initialised with a seed for which every method's captions end at different steps."""
+    torch.manual_seed(1)
     model = build_captioner(method, TINY).eval()
     with torch.no_grad():
         for weight in model.parameters():
@@ -51,7 +47,7 @@ def test_a_cached_step_equals_the_full_prefix_step(method):
     model = _model(method)
     tokens = torch.cat([torch.full((4, 1), BOS), torch.randint(4, V, (4, 9), generator=g)], dim=1)
     with torch.no_grad():
-        enc = encode_batch(model, _features(4, g))
+        enc = model.encode(_features(4, g))
         cache = model.start_decoding(enc)
         for t in range(1, tokens.shape[1] + 1):
             logits, z = model.decode_next(cache, tokens[:, t - 1], t - 1)
@@ -72,7 +68,7 @@ def test_cached_decoding_gives_the_tokens_of_full_prefix_decoding(method, beam, 
     model = _model(method)
     options = DecodeOptions(beam=beam, max_len=12, lam=0.25 if knn else 0.0)
     with torch.no_grad():
-        enc = encode_batch(model, _features(8, g))
+        enc = model.encode(_features(8, g))
         cached = generate(model, enc, options, _store() if knn else None)
         full = generate(model, enc, options, _store() if knn else None, incremental=False)
     assert cached == full
@@ -87,7 +83,7 @@ def test_greedy_decoding_equals_the_plain_algorithm(method, lam):
     options = DecodeOptions(max_len=14, lam=lam)
     store = _store(5)
     with torch.no_grad():
-        enc = encode_batch(model, _features(8, g))
+        enc = model.encode(_features(8, g))
         assert generate(model, enc, options, store) == plain_greedy(model, enc, options, store)
 
 

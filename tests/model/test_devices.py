@@ -11,10 +11,11 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from inputs import random_inputs
 
 from bila_model import cli, devices
 from bila_model.data import image_batch, image_tensors, load_arrays, scale_images
-from bila_model.models import Datastore, build_captioner, encode_batch
+from bila_model.models import Datastore, build_captioner
 from bila_model.models.cam import CollisionAttentionModel
 from bila_model.models.decode import DecodeOptions, generate, next_log_probs
 from bila_model.models.nnfcm import CaptionerConfig
@@ -124,13 +125,7 @@ def test_images_move_as_bytes_and_are_scaled_where_they_land(tiny_data):
 
 # ---- on a GPU ----------------------------------------------------------------------------------
 def _features(b: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
-    return {"features": torch.rand(b, 64, 14, 14, generator=generator),
-            "attention": torch.rand(b, 14, 14, generator=generator),
-            "placement": torch.rand(b, 14, 14, generator=generator),
-            "target_map": torch.rand(b, 64, 14, 14, generator=generator),
-            "boxes": torch.tensor([[10.0, 10.0, 40.0, 40.0]]).repeat(b, 3, 1),
-            "box_code": torch.rand(b, 3, 7, generator=generator),
-            "box_mask": torch.tensor([[True, True, False]]).repeat(b, 1),
+    return {**random_inputs(b, generator, box_mask=torch.tensor([[True, True, False]]).repeat(b, 1)),
             "tokens": torch.tensor([[1, 5, 6, 7, 2]]).repeat(b, 1)}
 
 
@@ -173,7 +168,7 @@ def test_decoding_and_the_datastore_on_cuda_match_the_cpu(method):
     with torch.no_grad():
         for device in (torch.device("cpu"), cuda):
             m = model.to(device)
-            enc = encode_batch(m, devices.to_device(batch, device))
+            enc = m.encode(devices.to_device(batch, device))
             s = store.to(device)
             tokens = torch.tensor([[1], [1], [1]], device=device)
             out[device.type] = (next_log_probs(m, enc, tokens, options, s).cpu(),

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from inputs import random_inputs
 
 from bila_model.distributed import Shard, split_sizes
 from bila_model.models import CamConfig, build_captioner
@@ -201,7 +202,7 @@ def test_shards_split_a_batch_into_contiguous_nearly_equal_parts():
     assert epoch_seed(0, 0, 0) != epoch_seed(0, 1, 0) != epoch_seed(0, 1, 1)
 
 
-@pytest.mark.parametrize("method", ["nnfcm", "rfcm", "sat"])
+@pytest.mark.parametrize("method", ["nnfcm", "nnfcm-no-cam", "rfcm", "sat"])
 def test_every_parameter_gets_a_gradient_also_from_an_empty_batch(method):
     """DDP (without find_unused_parameters) needs every parameter in every step's graph, also on a rank
     whose share of a last batch is empty; SAT, which never reads its obstacle tokens, says so instead."""
@@ -210,10 +211,7 @@ def test_every_parameter_gets_a_gradient_also_from_an_empty_batch(method):
     model = build_captioner(method, CaptionerConfig(vocab_size=12, d_model=48, heads=2, ff=96, dropout=0.0))
 
     def batch(b: int) -> dict:
-        return {"features": torch.rand(b, 64, 14, 14, generator=g), "attention": torch.rand(b, 14, 14, generator=g),
-                "placement": torch.rand(b, 14, 14, generator=g), "target_map": torch.rand(b, 64, 14, 14, generator=g),
-                "boxes": torch.tensor([[10.0, 10.0, 40.0, 40.0]]).repeat(b, 3, 1),
-                "box_code": torch.rand(b, 3, 7, generator=g), "box_mask": torch.ones(b, 3, dtype=torch.bool),
+        return {**random_inputs(b, g, pixels=method == "nnfcm-no-cam"),
                 "tokens": torch.tensor([[1, 5, 6, 2]]).repeat(b, 1)}
 
     unused = {"tokens.obstacle_proj.weight", "tokens.obstacle_proj.bias"} if method == "sat" else set()

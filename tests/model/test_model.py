@@ -8,12 +8,14 @@ import sys
 import numpy as np
 import pytest
 import torch
+from inputs import random_inputs
 
 from bila_model.data import BOS, EOS, PAD, CaptionData, Vocabulary, caption_data, captioner_batch, load_arrays
 from bila_model.evaluate import evaluate
-from bila_model.models import DatastoreBuilder, build_captioner, check_method, encode_batch
+from bila_model.models import CamConfig, DatastoreBuilder, build_captioner, check_method
 from bila_model.models.decode import DecodeOptions, generate
-from bila_model.models.nnfcm import CaptionerConfig, roi_pool
+from bila_model.models.nnfcm import CaptionerConfig
+from bila_model.models.regions import roi_pool
 from bila_model.runs import RunError, load_cam, load_captioner, load_weights
 from bila_model.train import TrainOptions, build_datastore, generalization_loss, train_cam, train_captioner
 from bila_sim.data.shards import DatasetDir
@@ -24,13 +26,7 @@ TINY = CaptionerConfig(vocab_size=12, d_model=48, heads=2, ff=96, dropout=0.0)
 
 
 def _features(b: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
-    boxes = torch.tensor([[10.0, 10.0, 40.0, 40.0]]).repeat(b, 3, 1)
-    return {"features": torch.rand(b, 64, 14, 14, generator=generator),
-            "attention": torch.rand(b, 14, 14, generator=generator),
-            "placement": torch.rand(b, 14, 14, generator=generator),
-            "target_map": torch.rand(b, 64, 14, 14, generator=generator),
-            "boxes": boxes, "box_code": torch.rand(b, 3, 7, generator=generator),
-            "box_mask": torch.tensor([[True, True, False]]).repeat(b, 1)}
+    return random_inputs(b, generator, box_mask=torch.tensor([[True, True, False]]).repeat(b, 1))
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +40,8 @@ def cap(tiny_data, tiny_cam, tmp_path_factory):
 def test_tiny_end_to_end_run(tiny_cam, cap):
     run, summary = cap
     cam = json.loads((tiny_cam / "metrics.json").read_text())
-    assert set(cam) >= {"accuracy", "f1", "auroc", "attention_on_collided"}
+    assert set(cam) >= {"accuracy", "f1", "auroc", "density", "attention_on_collided", "touch_f1", "type_accuracy",
+                        "map", "touch", "type"}  # the supervised mode's metrics and loss terms
     assert summary["epochs"] == 1 and summary["best_epoch"] == 1
     assert (tiny_cam / "curves.png").exists() and (run / "datastore.pt").exists()
     metrics = evaluate(run, "val", progress=False)
@@ -81,7 +78,7 @@ def test_datastore_keys_are_the_decoder_states_of_inference(tiny_data, tiny_cam,
     first = DatasetDir(tiny_data).splits()["caption"]["train"][:1]
     data = caption_data(load_arrays(tiny_data, first, progress=False), cam, first, vocab, "en")
     tokens = torch.tensor(data.tokens[0][0])[None]
-    enc = encode_batch(model, captioner_batch(data, np.array([0])))
+    enc = model.encode(captioner_batch(data, np.array([0])))
     with torch.no_grad():
         for t in (1, 3, tokens.shape[1] - 1):
             _, z = model.decode_step(enc, tokens[:, :t])  # what decoding sees after t tokens
@@ -97,9 +94,8 @@ def test_the_datastore_encodes_each_batch_once_and_keeps_the_bits_of_one_encodin
     inputs = _features(5, generator)
     refs = [[[BOS, 4, 5, EOS], [BOS, 6, EOS]], [[BOS, 7, 8, 9, EOS]], [[BOS, 5, EOS], [BOS, 4, 4, 6, EOS]],
             [[BOS, 9, EOS], [BOS, 8, EOS], [BOS, 10, 11, EOS]], [[BOS, 6, 7, EOS]]]
-    data = CaptionData(list(range(5)), {k: inputs[k].half() for k in ("features", "attention", "target_map",
-                                                                     "placement")},
-                       inputs["boxes"], inputs["box_code"], inputs["box_mask"], [[] for _ in refs], refs)
+    data = CaptionData(list(range(5)), {k: v.half() if v.is_floating_point() else v for k, v in inputs.items()},
+                       [[] for _ in refs], refs)
     torch.manual_seed(0)
     model = build_captioner("nnfcm", TINY).eval()
     store = build_datastore(model, data, batch_size=2)
@@ -110,7 +106,7 @@ def test_the_datastore_encodes_each_batch_once_and_keeps_the_bits_of_one_encodin
             for ref in range(max(len(refs[i]) for i in r)):
                 rows = np.array([i for i in r if ref < len(refs[i])])
                 batch = captioner_batch(data, rows, [ref] * len(rows))
-                _, z = model.decode(encode_batch(model, batch), batch["tokens"][:, :-1])
+                _, z = model.decode(model.encode(batch), batch["tokens"][:, :-1])
                 keep = batch["tokens"][:, 1:] != PAD
                 builder.add(z[keep], batch["tokens"][:, 1:][keep])
     expected = builder.build()
@@ -136,7 +132,7 @@ def test_the_captioner_overfits_eight_samples(method):
     model.eval()
     with torch.no_grad():
         assert float(model(batch)["ce"]) < 0.02
-        enc = encode_batch(model, batch)
+        enc = model.encode(batch)
         for beam in (1, 3):
             decoded = generate(model, enc, DecodeOptions(beam=beam, max_len=10))
             assert decoded == [c[1:-1] for c in captions]
@@ -149,11 +145,50 @@ def test_a_decoding_step_equals_the_last_position_of_the_full_decoder(method):
     model = build_captioner(method, TINY).eval()
     tokens = torch.cat([torch.full((2, 1), BOS), torch.randint(4, 12, (2, 7), generator=g)], dim=1)
     with torch.no_grad():
-        enc = encode_batch(model, _features(2, g))
+        enc = model.encode(_features(2, g))
         for t in (1, 4, 8):
             logits, z = model.decode(enc, tokens[:, :t])
             step_logits, step_z = model.decode_step(enc, tokens[:, :t])
             assert torch.allclose(logits[:, -1], step_logits, atol=1e-5) and torch.allclose(z[:, -1], step_z, atol=1e-5)
+
+
+def test_the_paper_mode_cam_trains_on_the_collision_label_alone(tiny_data, tmp_path):
+    metrics = train_cam(tiny_data, tmp_path / "paper", TrainOptions(epochs=1, batch_size=8), progress=False,
+                        cam_config=CamConfig(mode="paper"))
+    assert {"accuracy", "auroc", "density", "collision"} <= set(metrics)
+    assert not {"map", "touch", "type", "touch_f1"} & set(metrics)
+    model, config = load_cam(tmp_path / "paper")
+    assert config["cam"]["mode"] == "paper" and not hasattr(model, "touch_head")
+    with pytest.raises(ConfigError, match="unknown CAM mode 'weak'; valid modes are: supervised, paper"):
+        CamConfig(mode="weak")
+
+
+def test_a_captioner_refuses_a_cam_that_saw_its_test_images(tiny_data, tiny_cam, tmp_path):
+    with pytest.raises(ConfigError, match="needs one trained on 'cam_unseen_room'"):
+        train_captioner(tiny_data, tiny_cam, tmp_path / "r", TrainOptions(epochs=1), pipeline="unseen_room",
+                        progress=False)
+    with pytest.raises(ConfigError, match="unknown captioning pipeline 'captions'"):
+        train_captioner(tiny_data, tiny_cam, tmp_path / "r", TrainOptions(epochs=1), pipeline="captions",
+                        progress=False)
+    with pytest.raises(ConfigError, match="nnfcm reads a trained CAM"):
+        train_captioner(tiny_data, None, tmp_path / "r", TrainOptions(epochs=1), progress=False)
+
+
+def test_the_captioner_without_cam_trains_from_the_images_alone(tiny_data, tmp_path):
+    run = tmp_path / "no-cam"
+    train_captioner(tiny_data, None, run, TrainOptions(epochs=1, batch_size=8), "nnfcm-no-cam", progress=False)
+    model, _, config, store = load_captioner(run)
+    assert config["cam_run"] is None and store is not None and not model.config.use_cam
+    metrics = evaluate(run, "val", progress=False)
+    assert 0.0 <= metrics["CIDEr-D"] and metrics["episodes"] > 0
+
+
+def test_a_caption_run_is_evaluated_on_the_split_with_safe_episodes(tiny_data, cap):
+    metrics = evaluate(cap[0], "val", progress=False, pipeline="caption_mixed")
+    assert (cap[0] / "metrics-caption_mixed-val-beam1.json").exists()
+    assert metrics["episodes"] == len(DatasetDir(tiny_data).splits()["caption_mixed"]["val"])
+    with pytest.raises(ConfigError, match="evaluated on caption, caption_mixed only"):
+        evaluate(cap[0], "val", progress=False, pipeline="unseen_room")
 
 
 @pytest.mark.parametrize("method", ["rfcm", "sat"])
@@ -177,9 +212,9 @@ def test_nnfcm_contrasts_the_image_with_text_that_has_not_seen_it():
     torch.manual_seed(0)
     model = build_captioner("nnfcm", TINY).eval()
     with torch.no_grad():
-        (image_a, text_a), (image_b, text_b) = (model.contrast(encode_batch(model, b), tokens)
+        (image_a, text_a), (image_b, text_b) = (model.contrast(model.encode(b), tokens)
                                                 for b in (batch, other))
-        padded = model.contrast(encode_batch(model, batch), tokens[:1, :4])[1]
+        padded = model.contrast(model.encode(batch), tokens[:1, :4])[1]
     assert torch.equal(text_a, text_b) and not torch.allclose(image_a, image_b)
     assert torch.allclose(padded, text_a[:1], atol=1e-6)  # padding is not part of the caption
 
@@ -196,18 +231,22 @@ def test_weights_of_another_model_version_fail_with_what_to_do(tmp_path):
     load_weights(model, model.state_dict(), path)  # its own weights load
 
 
-def test_the_baselines_see_no_cam_map():
-    """RFCM and SAT give the same output whatever the CAM map; NNFCM does not."""
+def test_every_method_reads_the_cam_but_the_ablation_without_it_reads_only_the_images():
+    """The same inputs for every method: each output changes with the CAM's map and obstacle heads; the
+    "w/o CAM" captioner has none of them (its output changes with the pixels only)."""
     g = torch.Generator().manual_seed(1)
-    batch = _features(2, g)
-    other = dict(batch, attention=torch.rand(2, 14, 14, generator=g))
     tokens = torch.tensor([[BOS, 5, 6, 7]] * 2)
-    for method, same in (("rfcm", True), ("sat", True), ("nnfcm", False)):
+    for method in ("nnfcm", "rfcm", "sat", "nnfcm-no-cam"):
+        batch = random_inputs(2, g, pixels=method == "nnfcm-no-cam")
+        changes = ({"pixels": torch.randint(0, 256, batch["pixels"].shape, generator=g, dtype=torch.uint8)}
+                   if method == "nnfcm-no-cam" else {"attention": torch.rand(2, 14, 14, generator=g)})
         torch.manual_seed(0)
         model = build_captioner(method, TINY).eval()
         with torch.no_grad():
-            outs = [model.decode(encode_batch(model, b), tokens)[0] for b in (batch, other)]
-        assert torch.equal(outs[0], outs[1]) == same, method
+            outs = [model.decode(model.encode(b), tokens)[0] for b in (batch, {**batch, **changes})]
+        assert not torch.equal(outs[0], outs[1]), method
+    with pytest.raises(KeyError):  # it cannot read a CAM's outputs: it has no inputs for them
+        model.encode(random_inputs(2, g))
 
 
 def test_sat_attention_regulariser_counts_the_predicting_steps_whatever_the_padding():

@@ -15,15 +15,17 @@ def test_the_ray_path_runs_the_same_job_functions_and_hands_back_their_results_a
     run = tmp_path / "runs" / "nnfcm-seed0"
     run.mkdir(parents=True)
     (run / "best.pt").write_bytes(b"weights")
-    missing = table.TableSpec(str(tmp_path / "no-data"), str(tmp_path / "no-cam"), str(tmp_path / "runs"),
-                              str(tmp_path / "out"), seeds=(0,), epochs=1, ray="local")
+    missing = table.TableSpec(str(tmp_path / "no-data"), str(tmp_path / "runs"), str(tmp_path / "out"), seeds=(0,),
+                              epochs=1, ray="local")
+    nnfcm = table.KINDS["nnfcm"]  # its CAM run is missing
     with pytest.raises(Exception) as local:  # noqa: PT011 - whatever the job raises, the Ray path must raise it too
-        table._train_job(missing, "nnfcm", 0)
+        table._train_job(missing, nnfcm, 0)
     with table._pool(missing) as pool:
         assert isinstance(pool, table._RayJobs) and pool.resources == {"num_cpus": 1}
+        assert table._slots(pool, missing) == missing.jobs  # the local instance's CPUs
         pid = pool.submit(os.getpid)
         weights = pool.submit(table.weights_id, run)
-        failed = pool.submit(table._train_job, missing, "nnfcm", 0)
+        failed = pool.submit(table._train_job, missing, nnfcm, 0)
         assert pid.result(timeout=120) != os.getpid()  # another process: a Ray worker
         assert weights.result(timeout=120) == table.weights_id(run)
         with pytest.raises(type(local.value)) as remote:
@@ -41,7 +43,7 @@ def test_a_terminated_table_cancels_its_ray_tasks():
 
     ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
     try:
-        spec = table.TableSpec("d", "c", "r", "o", jobs=2, ray="auto")
+        spec = table.TableSpec("d", "r", "o", jobs=2, ray="auto")
         handler = signal.getsignal(signal.SIGTERM)  # Ray's own
         with pytest.raises(KeyboardInterrupt), table._pool(spec) as pool:
             futures = [pool.submit(time.sleep, 60) for _ in range(2)]
@@ -58,13 +60,16 @@ def test_a_terminated_table_cancels_its_ray_tasks():
 
 
 @pytest.mark.slow
-def test_make_table_on_ray_end_to_end_then_cached_for_the_local_pool(tiny_data, tiny_cam, tmp_path):
-    """Every stage for real on the session's tiny dataset, the training and test jobs as Ray tasks; then the
-    local pool finds every run and test result cached and writes the same table."""
-    spec = table.TableSpec(str(tiny_data), str(tiny_cam), str(tmp_path / "runs"), str(tmp_path / "results"),
-                           seeds=(0,), epochs=1, jobs=2, ray="local")
+def test_make_table_on_ray_end_to_end_then_cached_for_the_local_pool(tiny_data, tmp_path, monkeypatch):
+    """Every stage for real on the session's tiny dataset (the main rows), the training jobs (CAMs, then the
+    captioners that read them) and test jobs as Ray tasks; then the local pool finds every run and test
+    result cached and writes the same table."""
+    for name, grid in {"SWEEP_LAMBDA": (0.25,), "SWEEP_TEMPERATURE": (10.0,), "SWEEP_K": (16, 64)}.items():
+        monkeypatch.setattr(table, name, grid)  # a smaller sweep: test_table.py's end-to-end test sweeps the grid
+    spec = table.TableSpec(str(tiny_data), str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0,), epochs=1,
+                           jobs=2, ray="local", generalisation=False)
     path = table.make_table(spec)
     before = path.read_text(encoding="utf-8")
-    assert "NNFCM (full)" in before
-    local = table.TableSpec(spec.data, spec.cam, spec.runs, spec.out, seeds=(0,), epochs=1, jobs=2)
+    assert "NNFCM (full)" in before and "NNFCM (paper CAM)" in before
+    local = table.TableSpec(spec.data, spec.runs, spec.out, seeds=(0,), epochs=1, jobs=2, generalisation=False)
     assert table.make_table(local).read_text(encoding="utf-8") == before
