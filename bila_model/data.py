@@ -333,24 +333,37 @@ def obstacle_cues(placement: np.ndarray, segmentation: np.ndarray, depth: np.nda
     return cues
 
 
-def image_batch(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
-    """The CAM's inputs of ``rows`` as stored: uint8 images (see `scale_images`), the obstacles' boxes,
-    box mask, box code and `obstacle_cues`.
-
-    The images are in C order whatever the arrays' layout, so that the same episodes give the
-    same bits whether their arrays were just decoded or read from the cache.
-    """
+def obstacle_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """The obstacles of ``rows``: pixel boxes, box mask, box code and `obstacle_cues` (what the CAM and
+    every captioner read of them)."""
     boxes = arrays.boxes[rows]
     return {
-        "rgbd": torch.from_numpy(np.ascontiguousarray(arrays.rgbd[rows])),
-        "placement": torch.from_numpy(np.ascontiguousarray(arrays.placement[rows])),
-        "target": torch.from_numpy(np.ascontiguousarray(arrays.target[rows])),
         "boxes": torch.from_numpy(boxes),
         "box_mask": torch.from_numpy(arrays.box_mask[rows]),
         "box_code": torch.from_numpy(np.stack([box_code(b, arrays.rgbd.shape[-1]) for b in boxes])),
         "cues": torch.from_numpy(obstacle_cues(arrays.placement[rows], arrays.segmentation[rows],
                                                arrays.rgbd[rows, 3], boxes, arrays.box_mask[rows],
                                                arrays.obstacle_ids[rows])),
+    }
+
+
+def pooled_placement(arrays: EpisodeArrays, rows: np.ndarray) -> np.ndarray:
+    """(B, 14, 14) float64 in [0, 1]: the placement maps of ``rows`` averaged over the CAM map's cells."""
+    n = arrays.placement.shape[-1] // MAP_GRID
+    return arrays.placement[rows, 0].reshape(len(rows), MAP_GRID, n, MAP_GRID, n).mean(axis=(2, 4)) / 255
+
+
+def image_batch(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
+    """The CAM's inputs of ``rows`` as stored: uint8 images (see `scale_images`) and `obstacle_inputs`.
+
+    The images are in C order whatever the arrays' layout, so that the same episodes give the
+    same bits whether their arrays were just decoded or read from the cache.
+    """
+    return {
+        "rgbd": torch.from_numpy(np.ascontiguousarray(arrays.rgbd[rows])),
+        "placement": torch.from_numpy(np.ascontiguousarray(arrays.placement[rows])),
+        "target": torch.from_numpy(np.ascontiguousarray(arrays.target[rows])),
+        **obstacle_inputs(arrays, rows),
     }
 
 
@@ -431,12 +444,9 @@ def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.n
 
 def scene_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
     """What every captioner reads of the scene for ``rows``: the placement map pooled to the CAM map's
-    grid (float16), and the obstacles' boxes, box codes, mask and cues (`image_batch`)."""
-    batch = image_batch(arrays, rows)
-    n = arrays.placement.shape[-1] // MAP_GRID
-    placement = arrays.placement[rows, 0].reshape(len(rows), MAP_GRID, n, MAP_GRID, n).mean(axis=(2, 4)) / 255
-    return {"placement": torch.from_numpy(placement.astype(np.float16)),
-            **{k: batch[k] for k in ("boxes", "box_code", "box_mask", "cues")}}
+    grid (float16) and `obstacle_inputs`."""
+    return {"placement": torch.from_numpy(pooled_placement(arrays, rows).astype(np.float16)),
+            **obstacle_inputs(arrays, rows)}
 
 
 def pixel_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bila_model.data import MAP_GRID, cam_targets, image_batch, load_arrays
+from bila_model.data import cam_targets, load_arrays, obstacle_inputs, pooled_placement
 from bila_model.evaluate import auroc, cam_metrics, f1_score, map_density
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir
@@ -44,14 +44,12 @@ def cam_base_rates(data_dir: str | Path, split: str = "cam", part: str = "test",
     mode = {e.index: e.placement_mode for e in load_facts(Path(data_dir)).episodes}
     y = arrays.collision[rows].astype(bool)
     high = np.array([mode[int(arrays.index[r])] == "high" for r in rows])
-    batch = image_batch(arrays, rows)
     targets = cam_targets(arrays, rows)
     visible = targets["type"].numpy() >= 0
-    overlap = batch["cues"].numpy()[..., 0]
+    overlap = obstacle_inputs(arrays, rows)["cues"].numpy()[..., 0]
     touched = targets["touched"].numpy() > 0.5
     largest = np.where(visible, overlap, 0.0).max(axis=1)
-    n = arrays.placement.shape[-1] // MAP_GRID
-    placement = arrays.placement[rows, 0].reshape(len(rows), MAP_GRID, n, MAP_GRID, n).mean(axis=(2, 4))
+    placement = pooled_placement(arrays, rows)
     masks = targets["mask"].numpy()
     densities = [map_density(placement[j], masks[j]) for j in range(len(rows)) if y[j] and masks[j].sum() > 0]
     return {
