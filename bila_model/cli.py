@@ -86,7 +86,7 @@ def _table(args: argparse.Namespace) -> None:
     from bila_model.experiments.table import TableSpec, make_table
 
     path = make_table(TableSpec(args.data, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs, args.ray,
-                                args.generalisation))
+                                args.generalisation_seeds))
     print(path.read_text(encoding="utf-8"))
     print(f"wrote {path}")
 
@@ -180,8 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the training and test-decoding jobs as Ray tasks (1 GPU each on a cluster with GPUs, "
                    "else 1 CPU): with no ADDRESS on a new local Ray instance, else on that cluster (host:port, auto, "
                    "ray://host:10001), whose nodes see --data and --runs at the same paths; needs bila[ray]")
-    p.add_argument("--no-generalisation", dest="generalisation", action="store_false",
-                   help="leave out the unseen-room, unseen-objects and caption_mixed (collision) rows and their runs")
+    p.add_argument("--generalisation-seeds", type=int, default=TableSpec.generalisation_seeds, metavar="N",
+                   help="train and test the unseen-room, unseen-objects and caption_mixed (collision) rows on the "
+                   "first N seeds (0: leave them and their runs out; each seed of them trains two more CAMs)")
     p.set_defaults(func=_table)
     p = sub.add_parser("base-rates", help="score captions that learn nothing (oracle, templates, a geometric rule)")
     p.add_argument("--data", required=True, help="dataset folder")

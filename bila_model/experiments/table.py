@@ -9,10 +9,12 @@ Every seed trains its own CAM, so that the spread over seeds includes the CAM's.
   (the images themselves) and ``nnfcm-paper`` on the seed's ``cam-paper``. ``nnfcm-no-nncm`` trains
   exactly what ``nnfcm`` trains (only its decoding differs), so it is NNFCM's weights decoded with
   lambda = 0: the ablation isolates the NNCM;
-* with ``generalisation`` (the default): ``nnfcm-unseen_room`` and ``nnfcm-unseen_objects``, each on a
-  CAM of its own CAM split (``cam-unseen_room``, ``cam-unseen_objects``: their test episodes, the held-out
-  room and obstacle types, are no CAM's training images), and ``nnfcm-caption_mixed`` on the seed's
-  ``cam``, tested where safe episodes make "is anything hit?" a question (`grounded_collision`).
+* on the first ``generalisation_seeds`` seeds (one by default; none with 0): ``nnfcm-unseen_room`` and
+  ``nnfcm-unseen_objects``, each on a CAM of its own CAM split (``cam-unseen_room``, ``cam-unseen_objects``:
+  their test episodes, the held-out room and obstacle types, are no CAM's training images), and
+  ``nnfcm-caption_mixed`` on the seed's ``cam``, tested where safe episodes make "is anything hit?" a
+  question (`grounded_collision`). They are not compared with other rows, and each seed of them trains
+  two more CAMs: on one 2-core machine five seeds of them would add about 4 hours to the table's 10.
 
 Stages, each cached in its run folders or in ``out``, so that an interrupted table continues where
 it stopped (re-run the same command; SIGTERM stops it as Ctrl-C does, workers included):
@@ -124,7 +126,7 @@ GENERALISATION_KINDS: tuple[Kind, ...] = (
     CaptionerKind("nnfcm-unseen_objects", "nnfcm", "unseen_objects", "cam-unseen_objects"),
     CaptionerKind("nnfcm-caption_mixed", "nnfcm", "caption_mixed", "cam"),
 )
-"""A seed's runs of the generalisation and collision rows (``TableSpec.generalisation``)."""
+"""A seed's runs of the generalisation and collision rows (on ``TableSpec.generalisation_seeds`` seeds)."""
 KINDS = {kind.name: kind for kind in (*MAIN_KINDS, *GENERALISATION_KINDS)}
 
 
@@ -178,13 +180,27 @@ class TableSpec:
     ray: str | None = None
     """Run the training and test-decoding jobs as Ray tasks: ``"local"`` on a new local instance of
     ``jobs`` CPUs, else on the cluster at this address (``host:port``, ``auto``, ``ray://host:10001``)."""
-    generalisation: bool = True  # also the unseen-room, unseen-objects and collision (caption_mixed) rows
+    generalisation_seeds: int = 1  # the unseen-room, unseen-objects and collision rows on this many first seeds
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"--seeds must be distinct, got {self.seeds}")
         if self.jobs < 1 or self.epochs < 1:
             raise ConfigError("--jobs and --epochs must be positive")
+        if not 0 <= self.generalisation_seeds <= len(self.seeds):
+            raise ConfigError(f"--generalisation-seeds must be between 0 and the {len(self.seeds)} seeds, "
+                              f"got {self.generalisation_seeds}")
+
+    @property
+    def generalisation(self) -> bool:
+        """Whether the table has the generalisation and collision rows."""
+        return self.generalisation_seeds > 0
+
+    def seeds_for(self, item: Kind | Row) -> tuple[int, ...]:
+        """The seeds a kind of run is trained on, or a row tested on: all of them for the main table, the
+        first `generalisation_seeds` for the generalisation and collision rows."""
+        general = item in GENERALISATION_KINDS or item in GENERALISATION_ROWS
+        return self.seeds[:self.generalisation_seeds] if general else self.seeds
 
     def run(self, kind: str, seed: int) -> Path:
         """The run folder of kind ``kind`` (a `KINDS` name) and ``seed``."""
@@ -211,7 +227,7 @@ def check_splits(spec: TableSpec) -> None:
     if not empty:
         return
     main = {_split_of(k) for k in MAIN_KINDS}
-    hint = " or leave out the generalisation rows (--no-generalisation)" if all(
+    hint = " or leave out the generalisation rows (--generalisation-seeds 0)" if all(
         e.split("/")[0] not in main for e in empty) else ""
     raise ConfigError(f"{spec.data} has no episodes in {', '.join(empty)}: make a bigger dataset{hint}")
 
@@ -439,9 +455,15 @@ def _train_in_order(pool: ProcessPoolExecutor | _RayJobs, slots: int, spec: Tabl
             yield kind, seed
 
 
+def to_train(spec: TableSpec) -> list[tuple[Kind, int]]:
+    """Every (kind, seed) run the table needs that is not finished yet, a seed's runs before the next's."""
+    return [(kind, seed) for seed in spec.seeds for kind in spec.kinds
+            if seed in spec.seeds_for(kind) and finished(spec, kind, seed) is None]
+
+
 def train_all(spec: TableSpec) -> None:
     """Stage 1: every run of the spec's kinds x seeds, skipping the finished ones."""
-    todo = [(k, s) for s in spec.seeds for k in spec.kinds if finished(spec, k, s) is None]
+    todo = to_train(spec)
     if not todo:
         return
     with (_stage_clock(spec, "train"), _pool(spec) as pool,
@@ -587,7 +609,7 @@ def test_all(spec: TableSpec, chosen: dict) -> dict[tuple[str, int], dict]:
     keyed by (row name, seed)."""
     results, todo = {}, []
     for seed in spec.seeds:
-        for row in spec.rows:
+        for row in (row for row in spec.rows if seed in spec.seeds_for(row)):
             path = spec.run(row.trained, seed) / f"metrics-test-table-{row.name}.json"
             decode, beam = _decode_for(row.method, chosen["knn"]), _beam_for(row, chosen)
             if path.exists():
@@ -729,7 +751,7 @@ def aggregate(spec: TableSpec, results: dict[tuple[str, int], dict]) -> dict:
     (`TESTED` metrics). ``results``: `test_all`'s."""
 
     def over_seeds(row: Row) -> dict:
-        return _mean_std([results[row.name, s] for s in spec.seeds])
+        return _mean_std([results[row.name, s] for s in spec.seeds_for(row)])
 
     first = spec.seeds[0]
     return {"episodes": results[FULL.name, first]["episodes"],
@@ -753,7 +775,7 @@ def _command(spec: TableSpec) -> str:
     """The command that makes (and, re-run, resumes) this table; ``make table`` runs it on the default preset."""
     return (f"bila-model table --data {spec.data} --runs {spec.runs} --out {spec.out} "
             f"--seeds {' '.join(map(str, spec.seeds))} --epochs {spec.epochs}"
-            + ("" if spec.generalisation else " --no-generalisation"))
+            f" --generalisation-seeds {spec.generalisation_seeds}")
 
 
 COLUMN_NAMES = {"grounded_obstacle_f1": "obstacle F1", "grounded_consequence_f1": "consequence F1",
@@ -798,23 +820,24 @@ def _tests_lines(summary: dict) -> list[str]:
 def _generalisation_lines(spec: TableSpec, summary: dict, cols: list[str]) -> list[str]:
     """The full model on caption/test beside its runs on the held-out room and obstacle types, then the
     collision rows: its caption_mixed runs beside the base rates there."""
-    seeds, rows = len(spec.seeds), summary["generalisation"]
+    seeds, general, rows = len(spec.seeds), spec.generalisation_seeds, summary["generalisation"]
     lines = ["", "## Generalisation", "",
              "The full model trained and tested on each pipeline (its CAM trained on the pipeline's CAM split: no "
-             "test image was a CAM training image), decoded with the full model's choice.", "",
+             "test image was a CAM training image), decoded with the full model's choice; "
+             + (f"its first {general} seeds." if general > 1 else "its first seed only."), "",
              *_header(["row", "test split", "episodes"], cols),
              f"| {FULL.label} | {FULL.pipeline}/test | {summary['episodes']} | "
              + " | ".join(_spread(summary["methods"][FULL.name], c, seeds) for c in cols) + " |"]
     for row in GENERALISATION_ROWS[:-1]:
         entry = rows[row.name]
         lines.append(f"| {row.label} | {entry['split']} | {entry['episodes']} | "
-                     + " | ".join(_spread(entry["metrics"], c, seeds) for c in cols) + " |")
+                     + " | ".join(_spread(entry["metrics"], c, general) for c in cols) + " |")
     entry, refs = rows[COLLISION_ROW.name], summary["references"][rows[COLLISION_ROW.name]["split"]]
     lines += ["", f"## Saying whether anything is hit ({entry['split']}, {entry['episodes']} episodes, safe ones too)",
               "", f"The full model trained on {COLLISION_ROW.pipeline} (its seed's supervised CAM) beside the base "
               "rates on the same split; collision acc.: a contact is stated exactly when the episode collides.", "",
               *_header(["row"], cols),
-              f"| {COLLISION_ROW.label} | " + " | ".join(_spread(entry["metrics"], c, seeds) for c in cols) + " |",
+              f"| {COLLISION_ROW.label} | " + " | ".join(_spread(entry["metrics"], c, general) for c in cols) + " |",
               *_reference_lines(refs, cols)]
     return lines
 
@@ -837,7 +860,8 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
     generalisation and collision rows, the datastore's diagnosis, the chosen decoding, how it was made."""
     out = Path(spec.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"commit": _commit(), "seeds": list(spec.seeds), "epochs": spec.epochs, "data": spec.data,
+    meta = {"commit": _commit(), "seeds": list(spec.seeds), "generalisation_seeds": spec.generalisation_seeds,
+            "epochs": spec.epochs, "data": spec.data,
             "command": _command(spec), "decode": chosen["knn"], "beam": chosen["beam"],
             "selected_on": chosen["selected_on"], "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             **timing}
@@ -905,7 +929,7 @@ def _timing(spec: TableSpec, results: dict[tuple[str, int], dict]) -> dict:
     and each stage's wall time (`_stage_clock`)."""
     path = Path(spec.out) / "stage-seconds.json"
     stages = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
-    return {"train_hours": {k.name: sum(finished(spec, k, s)["train_seconds"] for s in spec.seeds) / 3600
+    return {"train_hours": {k.name: sum(finished(spec, k, s)["train_seconds"] for s in spec.seeds_for(k)) / 3600
                             for k in spec.kinds},
             "test_hours": sum(r["decode_seconds"] for r in results.values()) / 3600,
             "stage_hours": {stage: seconds / 3600 for stage, seconds in stages.items()}}

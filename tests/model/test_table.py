@@ -47,7 +47,7 @@ def _results(spec, episodes, shift):
     base = rng.random(len(episodes))
     out = {}
     for row in spec.rows:
-        for seed in spec.seeds:
+        for seed in spec.seeds_for(row):
             per_item = {k: dict(zip(episodes, (base + shift[row.name] + 0.01 * rng.standard_normal(len(episodes))
                                                ).tolist(), strict=True)) for k in table.TESTED}
             corpus = {k: 50.0 + 10 * shift[row.name] + seed + 0.1 * (k in table.TESTED) * rng.standard_normal()
@@ -72,7 +72,8 @@ def _tests_of(text, metric):
 
 
 def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_row(tmp_path):
-    spec = table.TableSpec("data", str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0, 1, 2))
+    spec = table.TableSpec("data", str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0, 1, 2),
+                           generalisation_seeds=3)
     episodes = [str(k) for k in range(200)]
     summary = table.aggregate(spec, _results(spec, episodes, SHIFT))
     assert summary["episodes"] == 200 and set(summary["methods"]) == {r.name for r in table.MAIN_ROWS}
@@ -98,23 +99,43 @@ def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_row(tm
     assert len(_tests_of(text, "obstacle F1")) == len(table.MAIN_ROWS) - 1
     assert not any(line.endswith("| n/a |") for line in _tests_of(text, "obstacle F1"))
     assert "3 seeds" in text and "lambda 0.25" in text and "all 474 caption/val episodes" in text
-    assert "--seeds 0 1 2 --epochs 30" in text and "--no-generalisation" not in text
+    assert "--seeds 0 1 2 --epochs 30 --generalisation-seeds 3" in text and "its first 3 seeds" in text
     assert "cam 0.50 h, nnfcm 1.00 h; test decoding 0.50 h. Wall time per stage: train 1.25 h, sweep 2.00 h" in text
     saved = json.loads((tmp_path / "results" / "table1.json").read_text(encoding="utf-8"))
     assert saved["methods"] == summary["methods"] and saved["meta"]["seeds"] == [0, 1, 2]
+    assert saved["meta"]["generalisation_seeds"] == 3
     assert saved["meta"]["stage_hours"] == TIMING["stage_hours"]
+
+
+def test_the_generalisation_rows_are_on_the_first_seed_unless_asked_for_more(tmp_path):
+    spec = table.TableSpec("data", str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0, 1, 2))
+    todo = table.to_train(spec)
+    assert [(k.name, s) for k, s in todo if k in table.GENERALISATION_KINDS] == [
+        (k.name, 0) for k in table.GENERALISATION_KINDS]
+    assert [(k.name, s) for k, s in todo if k in table.MAIN_KINDS] == [
+        (k.name, s) for s in (0, 1, 2) for k in table.MAIN_KINDS]
+    summary = table.aggregate(spec, _results(spec, [str(k) for k in range(50)], SHIFT))
+    room = summary["generalisation"]["nnfcm-unseen_room"]["metrics"]["BLEU-4"]
+    assert room == {"mean": pytest.approx(50.5), "std": 0.0}  # seed 0's alone
+    summary["references"] = _references(spec)
+    text = table.write_table(spec, summary, CHOSEN, TIMING).read_text(encoding="utf-8")
+    general = text.split("## Generalisation")[1].split("## Decoding")[0]
+    assert "its first seed only" in general and "| NNFCM, unseen room | unseen_room/test | 50 | 50.50 |" in general
+    assert "| NNFCM (full) | caption/test | 50 | 53.00 +- 1.00 |" in general
+    assert "--generalisation-seeds 1" in text
 
 
 def test_one_seed_has_no_spread_and_no_seed_level_test_and_the_extra_rows_can_be_left_out(tmp_path):
     spec = table.TableSpec("data", str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0,),
-                           generalisation=False)
+                           generalisation_seeds=0)
     summary = table.aggregate(spec, _results(spec, [str(k) for k in range(50)], SHIFT))
     assert summary["generalisation"] == {} and summary["tests"]["sat"]["CIDEr-D"]["p_seeds"] is None
     summary["references"] = _references(spec)
     text = table.write_table(spec, summary, CHOSEN, TIMING).read_text(encoding="utf-8")
     assert "One seed" in text and " +- " not in text.split("## The full model")[0]
     assert "## Generalisation" not in text and "| NNFCM, unseen room |" not in text
-    assert text.count("| reference: blind caption |") == 1 and "--no-generalisation" in text
+    assert text.count("| reference: blind caption |") == 1 and "--generalisation-seeds 0" in text
+    assert [k for k, _ in table.to_train(spec)] == list(table.MAIN_KINDS)
     assert all(line.endswith("| n/a |") for line in _tests_of(text, "obstacle F1")) and _tests_of(text, "CIDEr-D")
 
 
@@ -200,9 +221,9 @@ def test_a_dataset_without_episodes_for_a_row_is_refused_before_any_training(tmp
             ("cam", "caption", "caption_mixed", "cam_unseen_room", "unseen_room", "cam_unseen_objects",
              "unseen_objects")}
     no_room = _dataset_with_splits(tmp_path / "no_room", {**full, "unseen_room": {**full["unseen_room"], "test": []}})
-    with pytest.raises(ConfigError, match=r"no episodes in unseen_room/test: .*--no-generalisation"):
+    with pytest.raises(ConfigError, match=r"no episodes in unseen_room/test: .*--generalisation-seeds 0"):
         table.check_splits(table.TableSpec(str(no_room), "r", "o"))
-    table.check_splits(table.TableSpec(str(no_room), "r", "o", generalisation=False))
+    table.check_splits(table.TableSpec(str(no_room), "r", "o", generalisation_seeds=0))
     no_test = _dataset_with_splits(tmp_path / "no_test", {**full, "caption": {**full["caption"], "test": []}})
     with pytest.raises(ConfigError, match=r"no episodes in caption/test: make a bigger dataset$"):
         table.check_splits(table.TableSpec(str(no_test), "r", "o"))
@@ -231,6 +252,8 @@ def test_bad_table_specs_are_refused():
         table.TableSpec("d", "r", "o", seeds=(0, 0))
     with pytest.raises(ConfigError, match="positive"):
         table.TableSpec("d", "r", "o", jobs=0)
+    with pytest.raises(ConfigError, match=r"--generalisation-seeds must be between 0 and the 2 seeds, got 3"):
+        table.TableSpec("d", "r", "o", seeds=(0, 1), generalisation_seeds=3)
 
 
 def test_a_terminated_table_stops_its_workers():
@@ -265,14 +288,13 @@ def _small_sweep(monkeypatch):
 
 
 def _assert_runs_read_their_cams(spec):
-    for seed in spec.seeds:
-        for kind in spec.kinds:
-            config = json.loads((spec.run(kind.name, seed) / "config.json").read_text(encoding="utf-8"))
-            if isinstance(kind, table.CamKind):
-                assert config["split"] == kind.split and config["cam"]["mode"] == kind.mode
-            else:
-                cam = None if kind.cam is None else str(spec.run(kind.cam, seed).resolve())
-                assert config["cam_run"] == cam and config["pipeline"] == kind.pipeline
+    for kind, seed in ((k, s) for k in spec.kinds for s in spec.seeds_for(k)):
+        config = json.loads((spec.run(kind.name, seed) / "config.json").read_text(encoding="utf-8"))
+        if isinstance(kind, table.CamKind):
+            assert config["split"] == kind.split and config["cam"]["mode"] == kind.mode
+        else:
+            cam = None if kind.cam is None else str(spec.run(kind.cam, seed).resolve())
+            assert config["cam_run"] == cam and config["pipeline"] == kind.pipeline
 
 
 @pytest.mark.slow
@@ -280,7 +302,7 @@ def test_make_table_end_to_end_on_a_tiny_dataset(tiny_data, tmp_path):
     """Every stage for real on the session's 24 episodes (tests/conftest.py), the main rows only: a CAM of
     each mode and 5 captioners x 2 seeds, the sweep on val, test, base rates, table, figures."""
     spec = table.TableSpec(str(tiny_data), str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0, 1),
-                           epochs=1, jobs=2, generalisation=False)
+                           epochs=1, jobs=2, generalisation_seeds=0)
     path = table.make_table(spec)
     text = path.read_text(encoding="utf-8")
     assert all(f"| {row.label} |" in text for row in table.MAIN_ROWS) and "| reference: geometric rule |" in text

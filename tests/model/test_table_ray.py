@@ -67,9 +67,9 @@ def test_make_table_on_ray_end_to_end_then_cached_for_the_local_pool(tiny_data, 
     for name, grid in {"SWEEP_LAMBDA": (0.25,), "SWEEP_TEMPERATURE": (10.0,), "SWEEP_K": (16, 64)}.items():
         monkeypatch.setattr(table, name, grid)  # a smaller sweep: test_table.py's end-to-end test sweeps the grid
     spec = table.TableSpec(str(tiny_data), str(tmp_path / "runs"), str(tmp_path / "results"), seeds=(0,), epochs=1,
-                           jobs=2, ray="local", generalisation=False)
+                           jobs=2, ray="local", generalisation_seeds=0)
     path = table.make_table(spec)
     before = path.read_text(encoding="utf-8")
     assert "NNFCM (full)" in before and "NNFCM (paper CAM)" in before
-    local = table.TableSpec(spec.data, spec.runs, spec.out, seeds=(0,), epochs=1, jobs=2, generalisation=False)
+    local = table.TableSpec(spec.data, spec.runs, spec.out, seeds=(0,), epochs=1, jobs=2, generalisation_seeds=0)
     assert table.make_table(local).read_text(encoding="utf-8") == before
