@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bila_model.data import cam_targets, load_arrays, obstacle_inputs, pooled_placement
+from bila_model.data import EpisodeArrays, cam_targets, load_arrays, obstacle_inputs, pooled_placement
 from bila_model.evaluate import auroc, cam_metrics, f1_score, map_density
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir
@@ -39,7 +39,11 @@ COLUMNS = ("accuracy", "f1", "auroc", "density", "touch_f1", "touch_auroc", "typ
 def cam_base_rates(data_dir: str | Path, split: str = "cam", part: str = "test", progress: bool = True) -> dict:
     """The rules of the module doc on ``split``/``part``: row -> metric -> value."""
     indices = _indices(data_dir, split, part)
-    arrays = load_arrays(data_dir, indices, progress=progress)
+    return _base_rates(data_dir, load_arrays(data_dir, indices, progress=progress), indices)
+
+
+def _base_rates(data_dir: str | Path, arrays: EpisodeArrays, indices: list[int]) -> dict:
+    """`cam_base_rates` of the episodes ``indices`` of ``arrays`` (loaded from ``data_dir``)."""
     rows = arrays.rows(indices)
     mode = {e.index: e.placement_mode for e in load_facts(Path(data_dir)).episodes}
     y = arrays.collision[rows].astype(bool)
@@ -79,21 +83,20 @@ def _indices(data_dir: str | Path, split: str, part: str) -> list[int]:
 def cam_report(data_dir: str | Path, cam_runs: list[str | Path], part: str = "test", progress: bool = True) -> dict:
     """Each CAM run's `cam_metrics` on ``part`` of the split it was trained on, and `cam_base_rates` there
     (all runs must share that split)."""
-    configs = [load_cam(run)[1] for run in cam_runs]
-    splits = {c.get("split", "cam") for c in configs}
+    cams = [load_cam(run) for run in cam_runs]
+    splits = {config.get("split", "cam") for _, config in cams}
     if len(splits) != 1:
         raise ConfigError(f"the CAM runs were trained on different splits ({', '.join(sorted(splits))}): "
                           "report the runs of one split at a time")
     split = splits.pop()
     indices = _indices(data_dir, split, part)
     arrays = load_arrays(data_dir, indices, progress=progress)
-    runs = {}
-    for run, config in zip(cam_runs, configs, strict=True):
-        model, _ = load_cam(run)
-        runs[f"{Path(run).name} ({config['cam']['mode']})"] = cam_metrics(model, arrays, arrays.rows(indices), 64)
+    rows = arrays.rows(indices)
+    runs = {f"{Path(run).name} ({config['cam']['mode']})": cam_metrics(model, arrays, rows, 64)
+            for run, (model, config) in zip(cam_runs, cams, strict=True)}
     return {"data": str(Path(data_dir).resolve()), "split": split, "part": part, "episodes": len(indices),
-            "collisions": int(arrays.collision[arrays.rows(indices)].sum()), "runs": runs,
-            "base_rates": cam_base_rates(data_dir, split, part, progress=False)}
+            "collisions": int(arrays.collision[rows].sum()), "runs": runs,
+            "base_rates": _base_rates(data_dir, arrays, indices)}
 
 
 def _cell(value: float | None, key: str) -> str:

@@ -1,9 +1,10 @@
 """The paper's baselines, read top to bottom: SAT and RFCM.
 
-Both read the same `VisualTokens` as NNFCM (the frozen CAM's features, map and obstacle
+Both are given the same `VisualTokens` as NNFCM (the frozen CAM's features, map and obstacle
 heads' outputs, the placement map, the target, the obstacle boxes and cues: every method
-gets the same inputs, so that the table compares architectures), and neither has the
-InfoNCE term nor the kNN datastore. They share
+is given the same inputs, so that the table compares architectures; SAT, as published,
+attends to the image grid and the target tokens only and leaves the obstacle tokens
+unread), and neither has the InfoNCE term nor the kNN datastore. They share
 NNFCM's interface (`encode` once, `decode` over a prefix, `forward` for the
 teacher-forced loss), so one training loop, one decoder and one evaluation
 serve all methods.

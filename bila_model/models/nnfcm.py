@@ -192,8 +192,8 @@ PATCH = 16
 
 
 class VisualTokens(nn.Module):
-    """The tokens every captioner reads (step 1 above), shared by NNFCM and the baselines (RFCM, SAT)
-    so that all methods see the same inputs.
+    """The tokens every captioner is given (step 1 above), shared by NNFCM and the baselines (RFCM, SAT)
+    so that all methods get the same inputs (SAT attends to the image and target tokens only).
 
     With the CAM (``use_cam``): image tokens of [features, attention, placement] pooled to 7x7; target
     tokens of the target feature map pooled to 4x4; obstacle tokens of the region features in each box,
