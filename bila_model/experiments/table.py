@@ -609,7 +609,7 @@ def test_all(spec: TableSpec, chosen: dict) -> dict[tuple[str, int], dict]:
     keyed by (row name, seed)."""
     results, todo = {}, []
     for seed in spec.seeds:
-        for row in (row for row in spec.rows if seed in spec.seeds_for(row)):
+        for row in [r for r in spec.rows if seed in spec.seeds_for(r)]:
             path = spec.run(row.trained, seed) / f"metrics-test-table-{row.name}.json"
             decode, beam = _decode_for(row.method, chosen["knn"]), _beam_for(row, chosen)
             if path.exists():
