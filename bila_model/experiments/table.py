@@ -762,13 +762,20 @@ def aggregate(spec: TableSpec, results: dict[tuple[str, int], dict]) -> dict:
                                for row in spec.rows if row in GENERALISATION_ROWS}}
 
 
-def _commit() -> str:
+def _commit(out: Path) -> str:
+    """The code's commit, ``-dirty`` when a tracked file outside the table's own output folder differs from it
+    (the sweep and diagnosis caches in ``out`` change while the table runs; they are results, not code)."""
+    here = Path(__file__).parent
     try:
-        done = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, check=True)
-        return done.stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=here, check=True).stdout.strip()
+        root = Path(subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+                                   cwd=here, check=True).stdout.strip())
+        outside = [] if not out.resolve().is_relative_to(root) else [f":(exclude){out.resolve().relative_to(root)}"]
+        changed = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", ".", *outside], cwd=root).returncode
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return head + ("-dirty" if changed else "")
 
 
 def _command(spec: TableSpec) -> str:
@@ -860,7 +867,7 @@ def write_table(spec: TableSpec, summary: dict, chosen: dict, timing: dict) -> P
     generalisation and collision rows, the datastore's diagnosis, the chosen decoding, how it was made."""
     out = Path(spec.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"commit": _commit(), "seeds": list(spec.seeds), "generalisation_seeds": spec.generalisation_seeds,
+    meta = {"commit": _commit(out), "seeds": list(spec.seeds), "generalisation_seeds": spec.generalisation_seeds,
             "epochs": spec.epochs, "data": spec.data,
             "command": _command(spec), "decode": chosen["knn"], "beam": chosen["beam"],
             "selected_on": chosen["selected_on"], "machine": f"{platform.machine()}, {os.cpu_count()} cores",
