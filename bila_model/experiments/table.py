@@ -723,10 +723,11 @@ def seed_ttest(a: np.ndarray, b: np.ndarray) -> float:
 
 # ---- stage 5: the table -------------------------------------------------------------------
 def _mean_std(runs: list[dict]) -> dict:
-    """Mean and standard deviation over seeds of every metric the runs have (a metric without items,
-    e.g. the order with no comparable pair, is left out)."""
+    """Mean, standard deviation and the seeds' own scores (in seed order: the spread is read from them) of
+    every metric the runs have (a metric without items, e.g. the order with no comparable pair, is left out)."""
     return {k: {"mean": float(np.mean([r[k] for r in runs])),
-                "std": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0}
+                "std": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0,
+                "seeds": [float(r[k]) for r in runs]}
             for k in METRICS if all(r[k] is not None for r in runs)}
 
 

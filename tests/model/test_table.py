@@ -79,6 +79,7 @@ def test_the_table_aggregates_seeds_and_tests_the_full_model_against_each_row(tm
     assert summary["episodes"] == 200 and set(summary["methods"]) == {r.name for r in table.MAIN_ROWS}
     bleu = summary["methods"]["rfcm"]["BLEU-4"]
     assert bleu["mean"] == pytest.approx(51.0) and bleu["std"] == pytest.approx(1.0)  # seeds add 0, 1, 2
+    assert bleu["seeds"] == pytest.approx([50.0, 51.0, 52.0])
     assert "grounded_order" not in summary["methods"]["rfcm"]
     for metric in table.TESTED:
         sat = summary["tests"]["sat"][metric]
