@@ -117,7 +117,7 @@ def test_the_generalisation_rows_are_on_the_first_seed_unless_asked_for_more(tmp
         (k.name, s) for s in (0, 1, 2) for k in table.MAIN_KINDS]
     summary = table.aggregate(spec, _results(spec, [str(k) for k in range(50)], SHIFT))
     room = summary["generalisation"]["nnfcm-unseen_room"]["metrics"]["BLEU-4"]
-    assert room == {"mean": pytest.approx(50.5), "std": 0.0}  # seed 0's alone
+    assert room == {"mean": pytest.approx(50.5), "std": 0.0, "seeds": [pytest.approx(50.5)]}  # seed 0's alone
     summary["references"] = _references(spec)
     text = table.write_table(spec, summary, CHOSEN, TIMING).read_text(encoding="utf-8")
     general = text.split("## Generalisation")[1].split("## Decoding")[0]
