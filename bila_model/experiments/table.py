@@ -725,10 +725,13 @@ def seed_ttest(a: np.ndarray, b: np.ndarray) -> float:
 def _mean_std(runs: list[dict]) -> dict:
     """Mean, standard deviation and the seeds' own scores (in seed order: the spread is read from them) of
     every metric the runs have (a metric without items, e.g. the order with no comparable pair, is left out)."""
-    return {k: {"mean": float(np.mean([r[k] for r in runs])),
-                "std": float(np.std([r[k] for r in runs], ddof=1)) if len(runs) > 1 else 0.0,
-                "seeds": [float(r[k]) for r in runs]}
-            for k in METRICS if all(r[k] is not None for r in runs)}
+    stats = {}
+    for k in METRICS:
+        if all(r[k] is not None for r in runs):
+            scores = [float(r[k]) for r in runs]
+            stats[k] = {"mean": float(np.mean(scores)),
+                        "std": float(np.std(scores, ddof=1)) if len(scores) > 1 else 0.0, "seeds": scores}
+    return stats
 
 
 def _compare(spec: TableSpec, results: dict[tuple[str, int], dict], row: Row, metric: str) -> dict:
@@ -763,17 +766,17 @@ def aggregate(spec: TableSpec, results: dict[tuple[str, int], dict]) -> dict:
                                for row in spec.rows if row in GENERALISATION_ROWS}}
 
 
-def _commit(out: Path) -> str:
-    """The code's commit, ``-dirty`` when a tracked file outside the table's own output folder differs from it
-    (the sweep and diagnosis caches in ``out`` change while the table runs; they are results, not code)."""
-    here = Path(__file__).parent
+def _commit(out: Path, code: Path = Path(__file__).parent) -> str:
+    """The commit of the repository holding ``code``, ``-dirty`` when a tracked file outside the table's own
+    output folder differs from it (the sweep and diagnosis caches in ``out`` change while the table runs;
+    they are results, not code); ``unknown`` outside a git checkout."""
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=here, check=True).stdout.strip()
-        root = Path(subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
-                                   cwd=here, check=True).stdout.strip())
-        outside = [] if not out.resolve().is_relative_to(root) else [f":(exclude){out.resolve().relative_to(root)}"]
-        changed = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", ".", *outside], cwd=root).returncode
+        done = subprocess.run(["git", "rev-parse", "--show-toplevel", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=code, check=True)
+        root, head = done.stdout.splitlines()
+        out = out.resolve()
+        excluded = [f":(exclude){out.relative_to(root)}"] if out.is_relative_to(root) else []
+        changed = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", ".", *excluded], cwd=root).returncode
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("-dirty" if changed else "")

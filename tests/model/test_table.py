@@ -5,6 +5,7 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
@@ -358,3 +359,25 @@ def test_a_run_is_known_by_its_weights(tmp_path):
     assert table.weights_id(tmp_path) == first
     (tmp_path / "best.pt").write_bytes(b"retrained weights")
     assert table.weights_id(tmp_path) != first
+
+
+def test_the_recorded_commit_is_dirty_when_code_changes_not_when_the_tables_output_does(tmp_path):
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "sweep.json").write_text("{}\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "first")
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path, check=True, capture_output=True,
+                          text=True).stdout.strip()
+    assert table._commit(tmp_path / "results", tmp_path) == head
+    (tmp_path / "results" / "sweep.json").write_text('{"rows": []}\n')  # the table's own cache moved on
+    assert table._commit(tmp_path / "results", tmp_path) == head
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert table._commit(tmp_path / "results", tmp_path) == f"{head}-dirty"
+    assert table._commit(tmp_path / "elsewhere", tmp_path / "results") == f"{head}-dirty"
+    assert table._commit(tmp_path / "results", tmp_path.parent) == "unknown"  # not a checkout
