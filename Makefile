@@ -73,6 +73,8 @@ card: $(STAMP)
 base-rates: $(STAMP)
 	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption --split test --out results
 	$(BIN)/bila-model base-rates --data $(DATA) --pipeline caption_mixed --split test --out results
+	$(BIN)/bila-model base-rates --data $(DATA) --pipeline unseen_room --split test --out results
+	$(BIN)/bila-model base-rates --data $(DATA) --pipeline unseen_objects --split test --out results
 
 # Train the CAM on every episode (supervised by what is touched), NNFCM on the captioning split
 # with the frozen CAM, build the datastore, evaluate on test and print the metric table.
