@@ -38,7 +38,8 @@ def _preview(args: argparse.Namespace) -> None:
 def _assets(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from bila_sim.world.assets import ASSET_DIR, bake
+    from bila_sim.world.assets import ASSET_DIR
+    from bila_sim.world.bake import bake
 
     out = Path(args.out) if args.out else ASSET_DIR
     if not out.parent.is_dir():

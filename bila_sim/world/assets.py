@@ -1,12 +1,9 @@
-"""Baked object assets: writing them (`bake`), loading them and adding them to an MjSpec.
+"""Baked object assets: loading them, checking them and adding them to an MjSpec.
 
-`bila_sim.world.shapes` generates geometry; baking freezes it into small OBJ files plus
-``manifest.json`` (colours, checksums, collision geoms, inertia, volumes), so
-scenes load fast, the assets can be reviewed in a diff, and a stale or corrupt
-bake is caught by checksum instead of silently changing the physics.
-
-Run ``bila-sim assets`` (``make assets``) after changing the shapes or
-the catalogue; baking twice gives byte-identical files.
+`bila_sim.world.bake` freezes the geometry of `bila_sim.world.shapes` into small OBJ files
+plus ``manifest.json`` (colours, checksums, collision geoms, inertia, volumes), so scenes load
+fast, the assets can be reviewed in a diff, and a stale or corrupt bake is caught by checksum
+instead of silently changing the physics. Loading needs neither trimesh nor the shapes.
 """
 
 from __future__ import annotations
@@ -18,12 +15,9 @@ from functools import cache
 from pathlib import Path
 
 import mujoco
-import numpy as np
-import trimesh
 
 from bila_sim.errors import AssetError
-from bila_sim.world import shapes
-from bila_sim.world.catalog import OBJECTS, ObjectType, get_object
+from bila_sim.world.catalog import get_object
 from bila_sim.world.physics import (
     COLLISION_GROUP,
     CONTACT_SOLREF,
@@ -108,150 +102,6 @@ class ObjectAsset:
     collision_volume: float
 
 
-# ---- baking -----------------------------------------------------------------
-
-
-def obj_bytes(mesh: trimesh.Trimesh) -> bytes:
-    """A minimal, deterministic OBJ: ``v x y z`` lines (5 decimals) then 1-based ``f a b c``."""
-    lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in np.asarray(mesh.vertices)]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(mesh.faces)]
-    return ("\n".join(lines) + "\n").encode("ascii")
-
-
-def parse_obj(data: bytes) -> trimesh.Trimesh:
-    """Read back an OBJ written by `obj_bytes` (so volumes use the rounded vertices)."""
-    vertices, faces = [], []
-    for line in data.decode("ascii").splitlines():
-        kind, *values = line.split()
-        if kind == "v":
-            vertices.append([float(v) for v in values])
-        elif kind == "f":
-            faces.append([int(v) - 1 for v in values])
-    return trimesh.Trimesh(np.array(vertices), np.array(faces), process=False)
-
-
-def _rounded(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """``mesh`` on the 1e-5 m grid the OBJ stores, without faces that rounding degenerated."""
-    vertices = np.round(np.asarray(mesh.vertices), 5) + 0.0  # + 0.0 turns -0.0 into 0.0
-    out = trimesh.Trimesh(vertices, np.asarray(mesh.faces), process=True)
-    out.update_faces(out.nondegenerate_faces())
-    out.remove_unreferenced_vertices()
-    return out
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def _num(x: float) -> float:
-    """A float with 9 significant digits, so the manifest does not flicker in the last bit."""
-    return float(f"{float(x):.9g}")
-
-
-def _nums(values) -> list[float]:
-    return [_num(v) for v in np.asarray(values, float).ravel()]
-
-
-def _principal(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Principal moments and their frame as a wxyz quaternion, reproducibly.
-
-    Off-diagonal terms below 1e-6 of the trace are numerical noise of symmetric
-    shapes; dropping them keeps an identity frame instead of an arbitrary one.
-    """
-    tensor = np.array(inertia, float)
-    off = ~np.eye(3, dtype=bool)
-    tensor[off & (np.abs(tensor) < 1e-6 * np.trace(tensor))] = 0.0
-    if not np.any(tensor[off]):
-        return np.diag(tensor).copy(), np.array([1.0, 0.0, 0.0, 0.0])
-    moments, axes = np.linalg.eigh(tensor)
-    axes *= np.sign(axes[np.argmax(np.abs(axes), axis=0), range(3)])
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, axes.ravel())
-    return moments, -quat if quat[0] < 0 else quat
-
-
-def mass_properties(meshes: list[trimesh.Trimesh], mass: float) -> tuple[float, Inertial]:
-    """Volume and uniform-density inertial of the union of ``meshes``.
-
-    Overlaps are counted twice: primitives barely overlap, and the error only
-    moves mass towards the overlapping core.
-    """
-    volumes = np.array([m.volume for m in meshes])
-    centres = np.array([m.center_mass for m in meshes])
-    volume = float(volumes.sum())
-    com = volumes @ centres / volume
-    tensor = np.zeros((3, 3))
-    for m, v, c in zip(meshes, volumes, centres, strict=True):
-        d = c - com
-        tensor += m.moment_inertia + v * (d.dot(d) * np.eye(3) - np.outer(d, d))
-    moments, quat = _principal(tensor * mass / volume)
-    inertial = Inertial(_num(mass), tuple(_nums(com)), tuple(_nums(moments)), tuple(_nums(quat)))
-    return volume, inertial
-
-
-def _bake_object(obj: ObjectType) -> tuple[dict, dict[str, bytes]]:
-    """Manifest entry and mesh files (name -> bytes) of one object."""
-    geometry = shapes.build(obj.name)
-    files: dict[str, bytes] = {}
-    visual, meshes = [], []
-    for part in dict.fromkeys(p.part for p in geometry.visual):
-        mesh = _rounded(trimesh.util.concatenate(
-            [p.mesh for p in geometry.visual if p.part == part]))
-        name = f"{obj.name}.{part}.obj"
-        files[name] = obj_bytes(mesh)
-        meshes.append(parse_obj(files[name]))
-        visual.append({"file": name, "part": part, "rgba": list(obj.colors[part]),
-                       "sha256": _sha256(files[name]), "triangles": len(mesh.faces)})
-    if isinstance(geometry.collision, trimesh.Trimesh):
-        name = f"{obj.name}.hull.obj"
-        files[name] = obj_bytes(_rounded(geometry.collision))
-        collision = [{"type": "mesh", "file": name, "sha256": _sha256(files[name])}]
-        solids = [parse_obj(files[name])]
-    else:
-        collision = [{"type": p.type, "size": _nums(p.size), "pos": _nums(p.pos),
-                      "quat": _nums(p.quat)} for p in geometry.collision]
-        solids = [shapes.primitive_mesh(p) for p in geometry.collision]
-    collision_volume, inertial = mass_properties(solids, obj.mass)
-    visual_hull = trimesh.util.concatenate(meshes).convex_hull
-    entry = {
-        "name": obj.name, "kind": obj.role, "size": list(obj.size), "mass": obj.mass,
-        "friction": obj.friction, "rolls": obj.rolls, "collision": obj.collision,
-        "visual": visual, "collision_geoms": collision,
-        "inertial": {"mass": inertial.mass, "com": list(inertial.com),
-                     "inertia": list(inertial.inertia), "quat": list(inertial.quat)},
-        "visual_volume": _num(sum(m.volume for m in meshes)),
-        "visual_hull_volume": _num(visual_hull.volume),
-        "collision_volume": _num(collision_volume),
-    }
-    return entry, files
-
-
-def bake(out_dir: Path) -> tuple[int, int, int]:
-    """Write every object's meshes and the manifest under ``out_dir``; remove stale meshes.
-
-    Returns (objects, files, total bytes).
-    """
-    out_dir = Path(out_dir)
-    mesh_dir = out_dir / MESH_DIR
-    mesh_dir.mkdir(parents=True, exist_ok=True)
-    objects, files = {}, {}
-    for obj in OBJECTS:
-        objects[obj.name], obj_files = _bake_object(obj)
-        files.update(obj_files)
-    for stale in sorted(mesh_dir.glob("*.obj")):
-        if stale.name not in files:
-            stale.unlink()
-    for name, data in files.items():
-        (mesh_dir / name).write_bytes(data)
-    manifest = json.dumps({"format": FORMAT_VERSION, "objects": objects},
-                          sort_keys=True, indent=1) + "\n"
-    (out_dir / MANIFEST).write_text(manifest, encoding="ascii")
-    total = sum(len(d) for d in files.values()) + len(manifest)
-    return len(objects), len(files) + 1, total
-
-
 # ---- loading ----------------------------------------------------------------
 
 
@@ -294,7 +144,7 @@ def mesh_bytes(file: str, sha256: str, asset_dir: Path = ASSET_DIR) -> bytes:
         data = path.read_bytes()
     except OSError:
         raise AssetError(f"missing asset mesh {path}; {_REMEDY}") from None
-    if _sha256(data) != sha256:
+    if hashlib.sha256(data).hexdigest() != sha256:
         raise AssetError(f"asset mesh {path} does not match its manifest checksum; {_REMEDY}")
     return data
 

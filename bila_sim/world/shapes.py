@@ -21,6 +21,7 @@ import trimesh
 import trimesh.transformations as tf
 from trimesh.creation import revolve
 
+from bila_sim.world.canonical import rotation_quat
 from bila_sim.world.catalog import get_object
 
 PrimitiveType = Literal["box", "sphere", "capsule", "cylinder", "ellipsoid"]
@@ -108,13 +109,6 @@ def _solid(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     if mesh.volume < 0:
         mesh.invert()
     return mesh
-
-
-def _quat(rot: np.ndarray) -> tuple[float, float, float, float]:
-    """wxyz quaternion of a 3x3 rotation, w >= 0 so equal rotations print equally."""
-    q = tf.quaternion_from_matrix(_matrix(rot=rot))
-    q = -q if q[0] < 0 else q
-    return tuple(float(x) for x in q)
 
 
 # ---- mesh makers ------------------------------------------------------------
@@ -259,7 +253,7 @@ def _shell(polyline: Sequence[Vec], inset: float, thickness: float = 0.0006,
 
 def _p(kind: PrimitiveType, size: Vec, pos: Vec = (0, 0, 0),
        rot: np.ndarray | None = None) -> CollisionPrimitive:
-    quat = (1.0, 0.0, 0.0, 0.0) if rot is None else _quat(rot)
+    quat = (1.0, 0.0, 0.0, 0.0) if rot is None else rotation_quat(rot)
     return CollisionPrimitive(kind, tuple(float(s) for s in size),
                               tuple(float(x) for x in pos), quat)
 
@@ -664,7 +658,7 @@ def _bowl() -> tuple[Parts, Prims]:
         a = k * np.pi / 6
         radial, tangent = np.array([np.cos(a), np.sin(a), 0]), np.array([-np.sin(a), np.cos(a), 0])
         axis_z = along[0] * radial + [0, 0, along[1]]
-        axis_x = normal[0] * radial + [0, 0, normal[1]]
+        axis_x = np.cross(tangent, axis_z)  # the wall's normal, so the frame is right-handed
         rot = np.stack([axis_x, tangent, axis_z], axis=1)
         pos = mid[0] * radial + [0, 0, mid[1]]
         prims.append(_p("box", (0.003, 0.0165, half_len), pos, rot))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bila_sim.errors import AssetError, UnknownNameError
-from bila_sim.world import assets, shapes
+from bila_sim.world import assets, bake, shapes
 from bila_sim.world.catalog import OBJECTS, get_object
 from bila_sim.world.physics import (
     COLLISION_GROUP,
@@ -28,7 +28,7 @@ SETTLE_STEPS = 750  # 1.5 s at TIMESTEP = 0.002
 @pytest.fixture(scope="module")
 def fresh_bake(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("bake")
-    assets.bake(out)
+    bake.bake(out)
     return out
 
 
@@ -39,7 +39,7 @@ def _tree(root: Path) -> dict[str, bytes]:
 def test_bake_is_deterministic_and_committed_assets_are_fresh(fresh_bake, tmp_path):
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "stale.obj").write_text("v 0 0 0\n")
-    assets.bake(tmp_path)
+    bake.bake(tmp_path)
     again = _tree(tmp_path)
     assert again == _tree(fresh_bake), "two bakes differ (or a stale mesh survived)"
     assert _tree(assets.ASSET_DIR) == again, "assets/ is stale: run `make assets`"
@@ -92,7 +92,7 @@ def test_visual_box_matches_catalogue(name):
     for vis in asset.visual:
         assert vis.rgba == colors[vis.part]
         data = assets.mesh_bytes(vis.file, vis.sha256)
-        vertices.append(np.asarray(assets.parse_obj(data).vertices))
+        vertices.append(np.asarray(bake.parse_obj(data).vertices))
     points = np.vstack(vertices)
     lo, hi = points.min(0), points.max(0)
     np.testing.assert_allclose(hi - lo, asset.size, atol=0.005)
