@@ -498,6 +498,27 @@ class DatasetDir:
             raise DatasetError(f"{self.path / SPLITS} is missing or unreadable ({error}); "
                                "re-run the generate command to rewrite it") from None
 
+    def episode_digests(self) -> dict[int, str]:
+        """Every stored episode's sha256 (`EncodedEpisode.digest`), by episode index."""
+        out: dict[int, str] = {}
+        for shard in self.manifest["shards"]:
+            with ShardReader(self.path / shard["file"]) as reader:
+                digests = reader.column("sha256")
+                for k, digest in zip(reader.column("index").tolist(), digests, strict=True):
+                    out[int(k)] = digest.decode() if isinstance(digest, bytes) else str(digest)
+        return dict(sorted(out.items()))
+
+    def content_sha256(self) -> str:
+        """One sha256 of what the dataset holds: every episode's digest in index order, then
+        ``splits.json``. Unlike the shards' own sha256, it leaves out the provenance (git revision,
+        versions) and the sharding, so the same seed and configuration give the same value on any
+        machine and at any commit that generates the same episodes (docs/reproducibility.md)."""
+        h = hashlib.sha256()
+        for k, digest in self.episode_digests().items():
+            h.update(f"{k} {digest}\n".encode())
+        h.update((self.path / SPLITS).read_bytes())
+        return h.hexdigest()
+
     def locate(self, index: int) -> tuple[Path, int]:
         """The shard and row of episode ``index``; a clear error if it does not exist."""
         for shard in self.manifest["shards"]:

@@ -93,6 +93,7 @@ def validate(data_dir: str | Path) -> list[str]:
     _check_splits(splits, infos, manifest["config"]["dataset"])
     return [f"{data.path}: {len(manifest['shards'])} shards, {len(infos)} episodes "
             f"({sum(c for c, _, _ in infos.values())} colliding), checksums and schema valid",
+            f"content sha256 (episodes and splits, without provenance): {data.content_sha256()}",
             *(f"split {name}: " + " / ".join(f"{p} {len(parts[p])}" for p in PARTS) + ": consistent"
               for name, parts in splits.items())]
 

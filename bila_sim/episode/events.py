@@ -59,6 +59,8 @@ began before the contact did) leaves ``evidence`` -1 and ``impulse`` 0.0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bila_sim.facts import (
@@ -70,6 +72,7 @@ from bila_sim.facts import (
     ContactEvent,
     Outcome,
 )
+from bila_sim.world.canonical import fixed_sum, libm, matmul
 
 TIP_DEGREES = 45.0
 FALL_DROP = 0.05
@@ -228,16 +231,16 @@ def _first(mask: np.ndarray) -> int:
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Degrees between unit vectors, row by row."""
-    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+    return np.degrees(libm(math.acos, np.clip(fixed_sum(a * b), -1.0, 1.0)))
 
 
 def _roll(rot: np.ndarray, axis: int) -> float:
     """Net turn (degrees) about the body's own ``axis`` (0 x, 2 z) over the samples: the sum
     of the signed turn between consecutive samples, so that wobbling cancels and rolling,
     which goes one way, adds up. Turning about the vertical is not rolling and not counted."""
-    rel = np.einsum("tji,tjk->tik", rot[:-1], rot[1:])  # each sample's rotation in the previous frame
+    rel = matmul(np.swapaxes(rot[:-1], 1, 2), rot[1:])  # each sample's rotation in the previous frame
     a, b = (2, 1) if axis == 0 else (1, 0)
-    return abs(float(np.degrees(np.arctan2(rel[:, a, b], rel[:, b, b])).sum()))
+    return abs(float(fixed_sum(np.degrees(libm(math.atan2, rel[:, a, b], rel[:, b, b])), axis=0)))
 
 
 def changes_of_state(shape: str, steps: np.ndarray, pos: np.ndarray, rot: np.ndarray,
@@ -250,7 +253,7 @@ def changes_of_state(shape: str, steps: np.ndarray, pos: np.ndarray, rot: np.nda
     if shape == "sphere":
         tilt = np.zeros(len(steps))
     elif shape == "lying_cylinder":
-        elevation = np.degrees(np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0)))  # of the long (x) axis
+        elevation = np.degrees(libm(math.asin, np.clip(rot[:, 2, 0], -1.0, 1.0)))  # of the long (x) axis
         tilt = np.abs(elevation - elevation[0])
     else:
         tilt = _angle(up, up[0])

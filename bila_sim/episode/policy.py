@@ -15,6 +15,7 @@ importing torch.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
@@ -26,6 +27,7 @@ import numpy as np
 from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.facts import DESTINATION_ID, FIRST_OBSTACLE_ID
 from bila_sim.world.cameras import CameraInfo
+from bila_sim.world.canonical import fixed_sum, libm, matmul
 from bila_sim.world.furniture import Surface
 from bila_sim.world.layout import corners
 
@@ -78,7 +80,7 @@ def backproject(camera: CameraInfo, depth: np.ndarray) -> np.ndarray:
     rays = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], axis=-1)
     points = rays * np.where(np.isfinite(depth), depth, 0.0)[..., None]
     t = camera.extrinsics
-    world = points @ t[:3, :3].T + t[:3, 3]
+    world = matmul(points, t[:3, :3].T) + t[:3, 3]
     world[~np.isfinite(depth)] = np.inf
     return world
 
@@ -121,7 +123,9 @@ class GeometricAttention:
                 np.abs(world[..., 2] - s.center[2]) < 0.01)
             cells = _cells(world[pixels], s, distance.shape)
             d = distance[cells[:, 1], cells[:, 0]]
-            attention[pixels] = np.exp(-np.maximum(0.0, d - radius) / self.sigma)
+            # few distinct distances: exp of each once, through the C library (`canonical.libm`)
+            exponent, where = np.unique(-np.maximum(0.0, d - radius) / self.sigma, return_inverse=True)
+            attention[pixels] = libm(math.exp, exponent)[where]
         return attention
 
 
@@ -205,8 +209,8 @@ class PlacementPolicy:
         scores = _footprint_scores(attention, cam, xy, centres[:, 2], yaw, half)
         mode = "high" if rng.random() < self.risk_mix else "low"
         logits = (scores if mode == "high" else -scores) / self.temperature
-        p = np.exp(logits - logits.max())
-        i = int(rng.choice(k, p=p / p.sum()))
+        p = libm(math.exp, logits - logits.max())
+        i = int(rng.choice(k, p=p / fixed_sum(p)))
         position = np.array([xy[i, 0], xy[i, 1], centres[i, 2]])
         pixel = cam.project(position)[0][0]
         return Plan(usable[which[i]].index, position, float(yaw[i]), pixel, float(scores[i]), mode,
@@ -226,7 +230,7 @@ def _footprint_scores(attention: np.ndarray, cam: CameraInfo, xy: np.ndarray, z:
     h, w = attention.shape
     u = np.clip(uv[:, 0].astype(np.int64), 0, w - 1)
     v = np.clip(uv[:, 1].astype(np.int64), 0, h - 1)
-    return attention[v, u].reshape(len(xy), -1).mean(axis=1)
+    return fixed_sum(attention[v, u].reshape(len(xy), -1), axis=1) / len(local)
 
 
 def placement_map(cam: CameraInfo, position: np.ndarray, yaw: float, size: tuple[float, float, float],

@@ -32,6 +32,7 @@ from bila_sim.errors import ConfigError
 from bila_sim.facts import FIRST_OBSTACLE_ID, TARGET_ID, ContactEvent, Outcome, Thing, is_collision
 from bila_sim.language import grammar as captioning
 from bila_sim.world import physics
+from bila_sim.world.canonical import fixed_sum, matmul, norm
 from bila_sim.world.scene import Observation, Scene, SceneOptions, instance_boxes, sample_scene
 from bila_sim.world.view import scene_things
 
@@ -195,7 +196,7 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
     m, d = scene.model, scene.data
     scene.reset()
     start, end = path if path is not None else approach_path(scene, plan, motion)
-    direction = (end - start) / np.linalg.norm(end - start)
+    direction = (end - start) / norm(end - start)
     hand_start, hand_q = scene.grasp.hand_for_target(start, plan.yaw)
     _teleport(scene, hand_start, hand_q)
     if d.ncon and np.min(d.contact.dist[: d.ncon]) < -MAX_START_PENETRATION:
@@ -204,7 +205,7 @@ def act(scene: Scene, plan: Plan, motion: MotionOptions, observer: Callable[[int
     recorder = ContactRecorder(scene.geom_instance, dt)
     tracker = _tracker(scene, float(plan.position[2]))
     tracker.sample(0, d)  # every obstacle's start: the settled scene, before the hand moves
-    travel = float(np.dot(end - start, direction))
+    travel = float(matmul(end - start, direction))
     approach = int(np.ceil(min(travel / motion.approach_speed, motion.max_approach_seconds) / dt))
     retract = int(np.ceil(motion.retract_distance / motion.retract_speed / dt))
     settle = int(np.ceil(motion.settle_seconds / dt))
@@ -281,8 +282,8 @@ class _RestWatch:
         if not counting:
             return False
         vel = self._d.cvel[self._bodies]  # (rotation, translation) about each centre of mass
-        calm = bool(np.all(np.einsum("ij,ij->i", vel[:, 3:], vel[:, 3:]) < REST_SPEED ** 2) and
-                    np.all(np.einsum("ij,ij->i", vel[:, :3], vel[:, :3]) < REST_SPIN ** 2))
+        speed, spin = fixed_sum(vel[:, 3:] ** 2, axis=1), fixed_sum(vel[:, :3] ** 2, axis=1)
+        calm = bool(np.all(speed < REST_SPEED ** 2) and np.all(spin < REST_SPIN ** 2))
         self._calm = self._calm + 1 if calm else 0
         return self._calm >= REST_SAMPLES
 

@@ -45,6 +45,7 @@ from bila_sim.episode.policy import Plan, placement_map
 from bila_sim.episode.run import ActionResult, EpisodeRejected, MotionOptions, act
 from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.facts import Outcome, is_collision
+from bila_sim.world.canonical import matmul, norm
 from bila_sim.world.scene import Observation, Scene, SceneOptions, sample_scene
 
 MAX_SKIPS = 100
@@ -83,7 +84,7 @@ def plan_from_pixel(scene: Scene, observation: Observation, u: float, v: float, 
               for b in usable]
     k = cam.intrinsics
     t = cam.extrinsics
-    ray = t[:3, :3] @ np.array([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], 1.0])
+    ray = matmul(t[:3, :3], np.array([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], 1.0]))
     origin = t[:3, 3]
     best: tuple[float, float, _Surface, np.ndarray] | None = None  # (miss distance, ray length, board, xy)
     for b in boards:
@@ -92,7 +93,7 @@ def plan_from_pixel(scene: Scene, observation: Observation, u: float, v: float, 
         length = (b.center[2] - origin[2]) / ray[2]
         hit = origin[:2] + length * ray[:2]
         xy = np.clip(hit, b.center[:2] - b.room, b.center[:2] + b.room)
-        key = (float(np.linalg.norm(hit - xy)), float(length), b, xy)
+        key = (norm(hit - xy), float(length), b, xy)
         if best is None or key[:2] < best[:2]:
             best = key
     if best is None:

@@ -9,11 +9,13 @@ exactly.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from bila_sim.world.canonical import matmul, norm
 from bila_sim.world.catalog import DestinationType
 
 HEAD_RANGES = {
@@ -34,9 +36,9 @@ moved by up to ``jitter`` metres in x and y.
 def lookat_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     """MuJoCo camera orientation at ``eye`` looking at ``target`` with world z up."""
     forward = np.asarray(target, float) - np.asarray(eye, float)
-    forward /= np.linalg.norm(forward)
+    forward /= norm(forward)
     right = np.cross(forward, (0.0, 0.0, 1.0))
-    right /= np.linalg.norm(right)
+    right /= norm(right)
     up = np.cross(right, forward)
     mat = np.stack([right, up, -forward], axis=1)
     quat = np.empty(4)
@@ -66,7 +68,8 @@ def sample_head_camera(dest: DestinationType, lookat: np.ndarray,
     return HeadCameraPose(eye, look, float(rng.uniform(*r["fovy_deg"])))
 
 
-_GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+_GL_TO_CV = np.array([1.0, -1.0, -1.0])
+"""The OpenGL camera axes (x right, y up, z backwards) to OpenCV's (x right, y down, z forward)."""
 
 
 @dataclass(frozen=True)
@@ -87,22 +90,22 @@ class CameraInfo:
     @property
     def intrinsics(self) -> np.ndarray:
         """3x3 matrix K (OpenCV convention: u right, v down, pixel centres at +0.5)."""
-        f = 0.5 * self.height / np.tan(np.deg2rad(self.fovy) / 2)
+        f = 0.5 * self.height / math.tan(np.deg2rad(self.fovy) / 2)
         return np.array([[f, 0.0, self.width / 2], [0.0, f, self.height / 2], [0.0, 0.0, 1.0]])
 
     @property
     def extrinsics(self) -> np.ndarray:
         """4x4 world-from-camera transform in the OpenCV convention (z forward, y down)."""
         out = np.eye(4)
-        out[:3, :3] = self.rotation @ _GL_TO_CV
+        out[:3, :3] = self.rotation * _GL_TO_CV  # negates columns y and z: exact
         out[:3, 3] = self.position
         return out
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (u, v) and depth along the optical axis of world ``points`` (N, 3)."""
-        cam = (np.atleast_2d(points) - self.position) @ self.rotation @ _GL_TO_CV
+        cam = matmul(np.atleast_2d(points) - self.position, self.rotation) * _GL_TO_CV
         depth = cam[:, 2]
-        uv = cam[:, :2] / depth[:, None] @ self.intrinsics[:2, :2].T + self.intrinsics[:2, 2]
+        uv = matmul(cam[:, :2] / depth[:, None], self.intrinsics[:2, :2].T) + self.intrinsics[:2, 2]
         return uv, depth
 
 

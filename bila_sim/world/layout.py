@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bila_sim.errors import SceneSamplingError
+from bila_sim.world.canonical import matmul
 from bila_sim.world.catalog import ObjectType
 from bila_sim.world.furniture import Surface
 
@@ -40,7 +41,7 @@ def corners(x: float, y: float, yaw: float, half: tuple[float, float]) -> np.nda
     """The four corners (4, 2) of a rectangle with half extents ``half`` rotated by ``yaw``."""
     c, s = np.cos(yaw), np.sin(yaw)
     local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.asarray(half)
-    return local @ np.array([[c, s], [-s, c]]) + (x, y)
+    return matmul(local, np.array([[c, s], [-s, c]])) + (x, y)
 
 
 def rectangles_overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.0) -> bool:
@@ -49,7 +50,7 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.0) -> bool:
         edges = np.roll(poly, -1, axis=0) - poly
         for nx, ny in np.stack([-edges[:, 1], edges[:, 0]], axis=1):
             n = np.array([nx, ny]) / np.hypot(nx, ny)
-            pa, pb = a @ n, b @ n
+            pa, pb = matmul(a, n), matmul(b, n)
             if pa.max() + gap <= pb.min() or pb.max() + gap <= pa.min():
                 return False
     return True

@@ -14,6 +14,7 @@ the same model when wanted: ``dm_control.mujoco.Physics.from_model(scene.model)`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -23,6 +24,7 @@ from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.world import catalog, physics
 from bila_sim.world.assets import attach_object
 from bila_sim.world.cameras import CameraInfo, HeadCameraPose, camera_info, lookat_quat, sample_head_camera
+from bila_sim.world.canonical import norm
 from bila_sim.world.catalog import DestinationType, ObjectType, RoomType
 from bila_sim.world.furniture import Surface, attach_destination, destination_surfaces
 from bila_sim.world.layout import Placement, sample_layout
@@ -343,8 +345,8 @@ def _add_cameras(spec: mujoco.MjSpec, head: HeadCameraPose, grasp: Grasp, target
     # distance makes the target fill about half of the 40-degree field of view.
     centre = rotate(hand_q, target_center_local(grasp, target))
     direction = np.array([0.45, -0.75, 0.45]) if grasp.approach == "above" else np.array([0.9, -0.2, 0.35])
-    distance = max(0.15, 0.5 * max(target.size) / np.tan(np.deg2rad(20.0)) / 0.5)
-    eye_world = centre + distance * direction / np.linalg.norm(direction)
+    distance = max(0.15, 0.5 * max(target.size) / math.tan(np.deg2rad(20.0)) / 0.5)
+    eye_world = centre + distance * direction / norm(direction)
     quat_world = lookat_quat(eye_world, centre)
     hand = spec.body("hand")
     hand.add_camera(name=TARGET_CAMERA, pos=rotate(quat_conj(hand_q), eye_world),
@@ -360,7 +362,7 @@ def _settle(scene: Scene) -> None:
     if warnings := physics.collision_warnings(d):
         raise SceneSamplingError(f"physics warnings while settling ({', '.join(warnings)}); "
                                  "report the seed and options as a bug")
-    speeds = [np.linalg.norm(d.body(i.body).cvel[3:]) for i in scene.instances if i.role == "obstacle"]
+    speeds = [norm(d.body(i.body).cvel[3:]) for i in scene.instances if i.role == "obstacle"]
     if speeds and max(speeds) > 10 * REST_SPEED and scene.options.settle_seconds > 0:
         raise SceneSamplingError(f"obstacles still moving at {max(speeds):.3f} m/s after "
                                  f"{scene.options.settle_seconds} s; raise settle_seconds")

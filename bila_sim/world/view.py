@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from bila_sim.facts import FIRST_OBSTACLE_ID, Thing
+from bila_sim.world.canonical import matmul
 from bila_sim.world.layout import corners
 from bila_sim.world.scene import Observation, Scene
 
@@ -36,12 +37,12 @@ def scene_things(scene: Scene, observation: Observation) -> tuple[Thing, ...]:
         mat = np.empty(9)
         mujoco.mju_quat2Mat(mat, qpos[3:])
         mat = mat.reshape(3, 3)
-        centre = qpos[:3] + mat @ np.array([0.0, 0.0, kind.size[2] / 2])
+        centre = qpos[:3] + matmul(mat, np.array([0.0, 0.0, kind.size[2] / 2]))
         if board >= 0:
             edge = _edge_distance(scene, board, qpos[:2], math.atan2(mat[1, 0], mat[0, 0]), kind.size)
         # Rounded to float32, as the shards store them: a stored episode re-captioned from its
         # record then states exactly the relations the live run stated.
-        cam = (rot.T @ (centre - origin)).astype(np.float32)
+        cam = matmul(rot.T, centre - origin).astype(np.float32)
         out.append(Thing(inst.id, inst.name, (float(cam[0]), float(cam[1]), float(cam[2])), board,
                          float(np.float32(edge)), int(pixels[inst.id])))
     return tuple(out)

@@ -188,7 +188,9 @@ def test_upright_cylinder_tips_over_then_rolls():
     scene = make_scene(0, destination="desk", target="milk_carton", obstacles=("black_soy_sauce_bottle",))
     c = scene.surfaces[0].center
     _move_obstacle(scene, "black_soy_sauce_bottle", c[0], c[1])
-    result = _sweep(scene, c[0] - 0.15, c[0] + 0.05, c[1], 0.12)
+    # 5 mm beside the bottle's axis: pushed exactly head-on it falls straight along the push, and
+    # whether it then rolls is decided by the last bits of the physics (4-8 mm off, it rolls).
+    result = _sweep(scene, c[0] - 0.15, c[0] + 0.05, c[1] + 0.005, 0.12)
     _check_record(result)
     tip = _index(result, scene, "tips_over", "black_soy_sauce_bottle")
     roll = _index(result, scene, "rolls", "black_soy_sauce_bottle")
