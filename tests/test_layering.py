@@ -66,16 +66,24 @@ def _run(code: str) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_import_bila_sim_imports_no_torch_matplotlib_or_bila_model_and_starts_no_gl():
-    state = _run("""
+HEAVY = {"torch", "matplotlib", "trimesh", "av", "scipy", "bila_model"}
+"""What ``import bila_sim`` must not load: torch and bila_model (the layering), and the packages that
+only some commands need (matplotlib for sheets, trimesh and scipy for the bake, av for clips)."""
+
+
+def test_import_bila_sim_imports_nothing_heavy_and_starts_no_gl():
+    state = _run(f"""
 import bila_sim
 from bila_sim.world import render
 
-heavy = sorted({m.split(".")[0] for m in sys.modules} & {"torch", "matplotlib", "bila_model"})
-after_import = {"heavy": heavy, "contexts": len(created), "has_gl_context": render.has_gl_context()}
+def heavy():
+    return sorted({{m.split(".")[0] for m in sys.modules}} & {HEAVY!r})
+
+after_import = {{"heavy": heavy(), "contexts": len(created), "has_gl_context": render.has_gl_context()}}
 bila_sim.make_scene(0).observe()  # the spy is live: the first observation makes the one context
-print(json.dumps({"after_import": after_import, "contexts_after_observe": len(created),
-                  "has_gl_context_after_observe": render.has_gl_context()}))
+print(json.dumps({{"after_import": after_import, "contexts_after_observe": len(created),
+                  "has_gl_context_after_observe": render.has_gl_context(), "heavy_after_observe": heavy()}}))
 """)
     assert state["after_import"] == {"heavy": [], "contexts": 0, "has_gl_context": False}
     assert state["contexts_after_observe"] == 1 and state["has_gl_context_after_observe"]
+    assert state["heavy_after_observe"] == [], "building and rendering a scene needs no mesh library"
