@@ -35,8 +35,9 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# One pytest worker per core; each test file stays on one worker (tests/conftest.py).
 test: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(WORKERS) --dist loadgroup
 
 # Style (ruff) and the layering contracts (import-linter, [tool.importlinter] in pyproject.toml).
 lint: $(STAMP)
