@@ -5,10 +5,11 @@ holds its output for the commit before the lazy bake (``--source`` of a ``git wo
 b03e8c7``) and after.
 
 Each repetition is a fresh interpreter (``python -X importtime -c "import bila_sim"``); the
-report gives the median wall time of the import, the modules with the largest cumulative
-import time in the median run, and which heavy packages (trimesh, matplotlib, torch, av, cv2,
-scipy) were imported. ``--source`` measures another checkout (e.g. ``git worktree add /tmp/old
-REV``) with this environment's packages.
+report gives the median wall time of the import with Python's bytecode cache and with bila_sim
+compiled at every import (``PYTHONDONTWRITEBYTECODE=1``, set on this machine), the modules with
+the largest cumulative import time in the median run, and which heavy packages (trimesh,
+matplotlib, torch, av, cv2, scipy) were imported. ``--source`` measures another checkout (e.g.
+``git worktree add /tmp/old REV``) with this environment's packages.
 """
 
 from __future__ import annotations
@@ -17,11 +18,14 @@ import argparse
 import datetime
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("trimesh", "matplotlib", "torch", "av", "cv2", "scipy", "PIL", "h5py", "tqdm")
 
 _PROBE = ("import json, sys, time\n"
@@ -36,15 +40,18 @@ def _once(source: str | None, bytecode: bool) -> tuple[dict, list[tuple[int, str
     """One fresh interpreter's import: its probe and (cumulative microseconds, module) per import.
 
     ``bytecode``: with the ``__pycache__`` files Python writes and reuses (a user's machine), or
-    compiling every module from source (``PYTHONDONTWRITEBYTECODE=1``, as in some CI images).
+    with ``PYTHONDONTWRITEBYTECODE=1`` and no cache of bila_sim's own modules, as on a machine that
+    sets it (this one does) with an editable install: bila_sim is compiled at every import, the
+    installed packages' bytecode (written by pip) is read.
     ``source``: import that checkout's bila_sim; ``-S`` keeps the installed (editable) one out of
     the way, and the environment's site-packages are put on the path by hand.
     """
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env["MUJOCO_GL"] = os.environ.get("MUJOCO_GL", "egl")
-    if not bytecode:  # no cache to read (an empty prefix folder) and none written
+    if not bytecode:
         env["PYTHONDONTWRITEBYTECODE"] = "1"
-        env["PYTHONPYCACHEPREFIX"] = tempfile.mkdtemp(prefix="bila-no-pycache-")
+        for cache in Path(source or ROOT, "bila_sim").rglob("__pycache__"):
+            shutil.rmtree(cache)
     flags = ["-X", "importtime"]
     if source:
         flags.append("-S")
@@ -65,12 +72,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
     _once(args.source, bytecode=True)  # writes the bytecode cache and warms the file cache
-    checkout = args.source or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    checkout = args.source or str(ROOT)
     commit = subprocess.run(["git", "-C", checkout, "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip() or "unknown"
     print(f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
           f"python {sys.version.split()[0]}, bila_sim of commit {commit}")
-    for bytecode, label in ((True, "with the bytecode cache"), (False, "compiling from source")):
+    for bytecode, label in ((True, "with the bytecode cache"),
+                            (False, "compiling bila_sim at each import (PYTHONDONTWRITEBYTECODE=1)")):
         runs = sorted((_once(args.source, bytecode) for _ in range(args.repeats)), key=lambda r: r[0]["seconds"])
         probe, modules = runs[len(runs) // 2]
         seconds = [r[0]["seconds"] for r in runs]
