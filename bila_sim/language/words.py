@@ -937,7 +937,6 @@ EN_FUSED = {
         "push {o} sideways",
         "slide {o} aside",
         "bump {o} out of place",
-        "jostle {o}",
         "push {o}",
         "shove {o}",
         "nudge {o} along",

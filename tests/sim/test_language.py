@@ -12,7 +12,7 @@ from situations import random_episode, things_of, with_evidence
 
 from bila_sim.data.shards import DatasetDir, ShardReader
 from bila_sim.facts import TARGET_ID, Outcome, Thing
-from bila_sim.language import relations
+from bila_sim.language import relations, words
 from bila_sim.language.grammar import describe
 from bila_sim.language.parse import caption_facts
 
@@ -153,6 +153,21 @@ def test_japanese_avoids_known_bad_patterns():
 
 
 # ---- round trip on real data ------------------------------------------------------------------------------
+
+
+def test_no_english_verb_phrase_has_two_meanings():
+    """A phrase in two tables (it was "jostle {o}", a plain hit and a fused hit-and-push) makes a
+    sentence the parser cannot read back: episode 2423 of the default preset drew it and failed
+    validation."""
+    meanings = {"hit": words.EN_HIT, "hit hard": words.EN_HIT_HARD, "hit lightly": words.EN_HIT_LIGHT,
+                "lands on": words.EN_LAND, **{f"hit and {kind}": v for kind, v in words.EN_FUSED.items()}}
+    passive = {"passive hit": words.EN_PASSIVE_HIT,
+               **{f"passive hit and {kind}": v for kind, v in words.EN_FUSED_PASSIVE.items()}}
+    for tables in (meanings, passive):
+        seen: dict[str, str] = {}
+        for meaning, phrases in tables.items():
+            for phrase in phrases:
+                assert seen.setdefault(phrase, meaning) == meaning, f"{phrase!r}: {seen[phrase]} and {meaning}"
 
 
 def test_every_generated_caption_parses_back_to_its_facts(tiny_data):
