@@ -28,6 +28,9 @@ KERNELS = ("Haswell", "Sandybridge", "Prescott")
 Each runs on any x86-64 CPU that MuJoCo runs on; the AVX-512 kernel is left out, since a CPU
 without AVX-512 cannot run it."""
 
+NEEDS = {"Haswell": {"avx2", "fma"}, "Sandybridge": {"avx"}, "Prescott": {"pni"}}
+"""The CPU flags (/proc/cpuinfo) each kernel's instructions need (pni is SSE3)."""
+
 THREADS = (1, 2)
 REFERENCE = json.loads(Path(__file__).with_name("same_bits.json").read_text())
 """The dataset to generate (attempts, seed, workers) and its digests, written by tools/same_bits.py."""
@@ -56,9 +59,19 @@ _PROBE = ("import json, sys, threadpoolctl, numpy, cv2\n"
           "sys.exit(main(sys.argv[1:]))\n")
 
 
+def _cpu_flags() -> set[str]:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
 def run_under(kernel: str, threads: int, *args: str, old_cpu: bool = False) -> str:
     """Run ``bila-sim ARGS`` with OpenBLAS forced to ``kernel`` and ``threads`` (and, with
     ``old_cpu``, the `_old_cpu` settings); the name of the back end it reports running on."""
+    missing = NEEDS[kernel] - _cpu_flags()
+    if missing:
+        pytest.skip(f"this CPU cannot run OpenBLAS's {kernel} kernel (no {', '.join(sorted(missing))})")
     env = {**os.environ, "OPENBLAS_CORETYPE": kernel, "OPENBLAS_NUM_THREADS": str(threads),
            "MUJOCO_GL": "egl", "LP_NUM_THREADS": "1", **(_old_cpu() if old_cpu else {})}
     done = subprocess.run([sys.executable, "-c", _PROBE, *args], env=env, capture_output=True, text=True,
