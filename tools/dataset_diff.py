@@ -11,16 +11,13 @@ first differing index and the largest difference. Exit status 0 when everything 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+from bila_sim.data.shards import sha256_file
 
 
 def _array_difference(name: str, a: np.ndarray, b: np.ndarray) -> str | None:
@@ -69,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     files = sorted({p.name for p in args.a.iterdir()} | {p.name for p in args.b.iterdir()})
     differ = [f for f in files if not ((args.a / f).is_file() and (args.b / f).is_file()
-                                       and _sha256(args.a / f) == _sha256(args.b / f))]
+                                       and sha256_file(args.a / f) == sha256_file(args.b / f))]
     for name in differ:
         print(f"{name}: differs")
         if name.endswith(".h5") and (args.a / name).is_file() and (args.b / name).is_file():

@@ -467,6 +467,18 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def content_sha256(episode_digests: dict[int, str], splits: bytes) -> str:
+    """One sha256 of what a dataset holds: every episode's digest in index order, then the bytes of
+    ``splits.json``. Unlike the shards' own sha256, it leaves out the provenance (git revision,
+    versions) and the sharding, so the same seed and configuration give the same value on any
+    machine and at any commit that generates the same episodes (docs/reproducibility.md)."""
+    h = hashlib.sha256()
+    for k in sorted(episode_digests):
+        h.update(f"{k} {episode_digests[k]}\n".encode())
+    h.update(splits)
+    return h.hexdigest()
+
+
 class DatasetDir:
     """A generated dataset folder: its manifest, splits and shards, episodes by index."""
 
@@ -503,21 +515,12 @@ class DatasetDir:
         out: dict[int, str] = {}
         for shard in self.manifest["shards"]:
             with ShardReader(self.path / shard["file"]) as reader:
-                digests = reader.column("sha256")
-                for k, digest in zip(reader.column("index").tolist(), digests, strict=True):
-                    out[int(k)] = digest.decode() if isinstance(digest, bytes) else str(digest)
-        return dict(sorted(out.items()))
+                out.update(zip(reader.column("index").tolist(), reader.column("sha256").tolist(), strict=True))
+        return out
 
     def content_sha256(self) -> str:
-        """One sha256 of what the dataset holds: every episode's digest in index order, then
-        ``splits.json``. Unlike the shards' own sha256, it leaves out the provenance (git revision,
-        versions) and the sharding, so the same seed and configuration give the same value on any
-        machine and at any commit that generates the same episodes (docs/reproducibility.md)."""
-        h = hashlib.sha256()
-        for k, digest in self.episode_digests().items():
-            h.update(f"{k} {digest}\n".encode())
-        h.update((self.path / SPLITS).read_bytes())
-        return h.hexdigest()
+        """`content_sha256` of this dataset's episodes and ``splits.json``."""
+        return content_sha256(self.episode_digests(), (self.path / SPLITS).read_bytes())
 
     def locate(self, index: int) -> tuple[Path, int]:
         """The shard and row of episode ``index``; a clear error if it does not exist."""

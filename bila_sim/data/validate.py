@@ -17,6 +17,7 @@ captioning split is nested in the CAM split that feeds it (`PIPELINES`).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -29,6 +30,7 @@ from bila_sim.data.shards import (
     DatasetError,
     ShardReader,
     check_schema,
+    content_sha256,
     decode_rows,
     sha256_file,
 )
@@ -59,6 +61,7 @@ def validate(data_dir: str | Path) -> list[str]:
     data = DatasetDir(data_dir)
     manifest = data.manifest
     infos: dict[int, tuple[bool, str, tuple[str, ...]]] = {}
+    digests: dict[int, str] = {}
     for shard in manifest["shards"]:
         path = data.path / shard["file"]
         if not path.exists():
@@ -72,6 +75,7 @@ def validate(data_dir: str | Path) -> list[str]:
                 raise DatasetError(f"{shard['file']}: {len(reader)} episodes, the manifest says {shard['episodes']}")
             index, collision, room = reader.column("index"), reader.column("collision"), reader.column("room")
             destination, board = reader.column("destination"), reader.column("placement_surface")
+            digests.update(zip(index.tolist(), reader.column("sha256").tolist(), strict=True))
             first, attempts = shard["first_index"], shard["attempts"]
             if np.any((index < first) | (index >= first + attempts)) or len(set(index.tolist())) != len(index):
                 raise DatasetError(f"{shard['file']}: episode indices outside [{first}, {first + attempts}) "
@@ -87,13 +91,14 @@ def validate(data_dir: str | Path) -> list[str]:
                 infos[k] = (bool(collision[row]), str(room[row]), obstacles)
     if len(infos) != manifest["episodes"]:
         raise DatasetError(f"the shards hold {len(infos)} episodes, the manifest says {manifest['episodes']}")
-    if sha256_file(data.path / "splits.json") != manifest["splits_sha256"]:
+    splits_bytes = (data.path / "splits.json").read_bytes()
+    if hashlib.sha256(splits_bytes).hexdigest() != manifest["splits_sha256"]:
         raise DatasetError("splits.json: sha256 differs from the manifest; re-run the generate command to rewrite it")
     splits = data.splits()
     _check_splits(splits, infos, manifest["config"]["dataset"])
     return [f"{data.path}: {len(manifest['shards'])} shards, {len(infos)} episodes "
             f"({sum(c for c, _, _ in infos.values())} colliding), checksums and schema valid",
-            f"content sha256 (episodes and splits, without provenance): {data.content_sha256()}",
+            f"content sha256 (episodes and splits, without provenance): {content_sha256(digests, splits_bytes)}",
             *(f"split {name}: " + " / ".join(f"{p} {len(parts[p])}" for p in PARTS) + ": consistent"
               for name, parts in splits.items())]
 

@@ -1,7 +1,8 @@
-"""Numbers that come out the same on every machine: the rules the asset bake writes by.
+"""Numbers that come out the same on every machine: the rules of the asset bake and the
+simulator's arithmetic.
 
-A baked number must not depend on the CPU, the BLAS kernel or the thread count, or a
-fresh machine's ``make assets`` gives another asset and episodes stop replaying. Two things
+A number must not depend on the CPU, the BLAS kernel or the thread count, or a fresh
+machine's ``make assets`` gives another asset and its datasets other episodes. Three things
 break that unless they are pinned down (docs/reproducibility.md says why each rule exists):
 
 - **Answers that are not unique.** A body whose principal moments are equal has no
@@ -10,8 +11,11 @@ break that unless they are pinned down (docs/reproducibility.md says why each ru
   where moments are within `MOMENT_RTOL`; `rotation_quat` refuses improper rotations.
 - **Last bits.** LAPACK and BLAS kernels (OpenBLAS picks one per CPU) sum in different
   orders and with or without FMA. The eigen-solver here is plain Python floating point
-  (IEEE double: +, -, *, /, sqrt, all correctly rounded, so the same on any machine), and
-  `stored` snaps numbers below `ZERO_ABS` to 0 and rounds the rest to `SIGNIFICANT_DIGITS`.
+  (IEEE double: +, -, *, /, sqrt, all correctly rounded, so the same on any machine);
+  `stored` snaps numbers below `ZERO_ABS` to 0 and rounds the rest to `SIGNIFICANT_DIGITS`;
+  `matmul`, `norm` and `fixed_sum` replace numpy's BLAS and SIMD products and sums.
+- **Elementary functions.** numpy's SIMD ``exp``, ``arccos``, ... differ from the C library's
+  in the last bit on CPUs with AVX-512; `libm` calls the C library instead.
 """
 
 from __future__ import annotations

@@ -11,7 +11,6 @@ and `tests/sim/same_bits.json` (the 48-episode dataset's content digest, written
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import subprocess
@@ -21,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from bila_sim.data import DatasetDir
+from bila_sim.data.shards import sha256_file
 from bila_sim.world import assets
 
 KERNELS = ("Haswell", "Sandybridge", "Prescott")
@@ -90,8 +90,7 @@ def run_under(kernel: str, threads: int, *args: str, old_cpu: bool = False) -> s
 
 def tree(root: Path) -> dict[str, str]:
     """sha256 of every file under ``root``, by relative path."""
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {str(p.relative_to(root)): sha256_file(p) for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def _differing(a: dict[str, str], b: dict[str, str]) -> list[str]:
