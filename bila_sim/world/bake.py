@@ -19,6 +19,7 @@ import trimesh
 from bila_sim.world import canonical, shapes
 from bila_sim.world.assets import FORMAT_VERSION, MANIFEST, MESH_DIR, Inertial
 from bila_sim.world.catalog import OBJECTS, ObjectType
+from bila_sim.world.solids import primitive_mesh
 
 
 def obj_bytes(mesh: trimesh.Trimesh) -> bytes:
@@ -92,7 +93,7 @@ def _bake_object(obj: ObjectType) -> tuple[dict, dict[str, bytes]]:
     else:
         collision = [{"type": p.type, "size": canonical.stored_list(p.size), "pos": canonical.stored_list(p.pos),
                       "quat": canonical.stored_list(p.quat)} for p in geometry.collision]
-        solids = [shapes.primitive_mesh(p) for p in geometry.collision]
+        solids = [primitive_mesh(p) for p in geometry.collision]
     collision_volume, inertial = mass_properties(solids, obj.mass)
     visual_hull = trimesh.util.concatenate(meshes).convex_hull
     entry = {
