@@ -64,9 +64,12 @@ dataset: $(STAMP)
 	$(BIN)/bila-sim generate --out $(DATA) $(DATASET_ARGS) --workers $(WORKERS) --seed $(SEED)
 	$(BIN)/bila-sim validate $(DATA)
 
+# The data card; its caption baselines' scores are those `make base-rates` wrote for the same
+# dataset (the card refuses a missing file, or one made from another dataset, and says how to make it).
+RATES ?= results/base-rates-caption-test.json
 card: $(STAMP)
 	mkdir -p data_cards
-	$(BIN)/bila-sim card $(DATA) --out data_cards/$(notdir $(DATA)).md
+	$(BIN)/bila-sim card $(DATA) --out data_cards/$(notdir $(DATA)).md --base-rates $(RATES)
 
 # What captions that learn nothing score (grammar oracle, templates, a geometric rule), beside
 # which every model's numbers are read: caption/test (collisions only) and caption_mixed/test

@@ -27,8 +27,9 @@ from datetime import datetime, timezone
 import numpy as np
 import torch
 
-from bila_model.data import CaptionData, caption_data, captioner_batch, load_arrays
 from bila_model.evaluate import predict
+from bila_model.features import caption_data
+from bila_model.inputs import CaptionData, captioner_batch, load_arrays
 from bila_model.models import decode
 from bila_model.models.decode import DecodeOptions
 from bila_model.models.knn import Datastore

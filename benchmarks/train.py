@@ -103,8 +103,10 @@ def _median_ms(seconds: list[float]) -> float:
 def _caption_split(data: Path, cam_run: Path | None) -> tuple:
     """This tree's captioner inputs of the caption split's train and val parts (CaptionData, vocabulary), through
     the CAM of ``cam_run`` (None: the images, what the "w/o CAM" captioner reads)."""
-    from bila_model.data import Vocabulary, caption_data, load_arrays
+    from bila_model.features import caption_data
+    from bila_model.inputs import load_arrays
     from bila_model.runs import load_cam
+    from bila_model.vocab import Vocabulary
     from bila_sim.language import tokenize
 
     splits = bila_sim.DatasetDir(data).splits()["caption"]
@@ -118,7 +120,7 @@ def _time_steps(make_batch, loss_of, model: torch.nn.Module, n: int, steps: int)
     """Median seconds of a training step as `bila_model.train.fit` takes it (batch 16, Adam), after 3 of warm-up."""
     import numpy as np
 
-    from bila_model.data import batches
+    from bila_model.inputs import batches
 
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4, fused=True)
     rng = np.random.default_rng(0)
@@ -137,7 +139,7 @@ def _time_steps(make_batch, loss_of, model: torch.nn.Module, n: int, steps: int)
 
 def worker_steps(data: Path, cam_run: Path, steps: int) -> dict[str, float]:
     """Seconds per training step of every captioner method and of the CAM, with this tree's code."""
-    from bila_model.data import cam_targets, captioner_batch, image_batch, load_arrays, scale_images
+    from bila_model.inputs import cam_targets, captioner_batch, image_batch, load_arrays, scale_images
     from bila_model.models import CAMLESS_METHODS, CamConfig, CaptionerConfig, CollisionAttentionModel, build_captioner
 
     inputs = {cam_run: _caption_split(data, cam_run), None: _caption_split(data, None)}
@@ -173,7 +175,7 @@ def worker_stages(data: Path, cam_run: Path) -> dict[str, float]:
     """Seconds of a captioner run's stages besides its epochs, with this tree's code."""
     import shutil
 
-    from bila_model.data import batches, captioner_batch, load_arrays
+    from bila_model.inputs import batches, captioner_batch, load_arrays
     from bila_model.models import CaptionerConfig, build_captioner
     from bila_model.train import build_datastore
 

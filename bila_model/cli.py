@@ -83,7 +83,8 @@ def _caption(args: argparse.Namespace) -> None:
 
 
 def _table(args: argparse.Namespace) -> None:
-    from bila_model.experiments.table import TableSpec, make_table
+    from bila_model.experiments.table import make_table
+    from bila_model.experiments.table_spec import TableSpec
 
     path = make_table(TableSpec(args.data, args.runs, args.out, tuple(args.seeds), args.epochs, args.jobs, args.ray,
                                 args.generalisation_seeds))
@@ -123,12 +124,12 @@ def _device_option(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bila_model.experiments.table import TableSpec
+    from bila_model.experiments.table_spec import TableSpec
     from bila_model.models import METHODS, CamConfig
     from bila_model.models.cam import CAM_MODES
     from bila_model.train import CAM_SPLITS, STOP_ON, TrainOptions
     from bila_sim.data import PIPELINES
-    from bila_sim.language import LANGS
+    from bila_sim.language import codes
 
     parser = argparse.ArgumentParser(prog="bila-model", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -145,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="captioner only: the captioning split (its CAM must have been trained on the CAM split "
                    "that feeds it: cam for caption and caption_mixed)")
     p.add_argument("--method", default=METHODS[0], choices=METHODS, help="captioner only: which captioner")
-    p.add_argument("--lang", default=LANGS[0], choices=LANGS, help="captioner only: caption language")
+    p.add_argument("--lang", default=codes()[0], choices=codes(), help="captioner only: caption language")
     p.add_argument("--seed", type=int, default=TrainOptions.seed)
     p.add_argument("--epochs", type=int, default=TrainOptions.epochs,
                    help="most epochs (early stopping may end sooner)")

@@ -7,7 +7,6 @@ processes of a torchrun world by whole batches and gathered back in order.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -16,25 +15,25 @@ import numpy as np
 import torch
 from sklearn.metrics import roc_auc_score
 
-from bila_model.data import (
+from bila_model.devices import module_device, resolve, to_device
+from bila_model.distributed import Context, map_batches
+from bila_model.features import caption_data
+from bila_model.inputs import (
     CaptionData,
     EpisodeArrays,
-    Vocabulary,
     batches,
     cam_targets,
-    caption_data,
     captioner_batch,
     image_tensors,
     limit_indices,
     load_arrays,
 )
-from bila_model.devices import module_device, resolve, to_device
-from bila_model.distributed import Context, map_batches
 from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
 from bila_model.models import CaptionModel, CollisionAttentionModel, Datastore, DecodeOptions, generate
 from bila_model.runs import load_cam, load_captioner
+from bila_model.vocab import Vocabulary
 from bila_sim import ConfigError, DatasetDir
-from bila_sim.data import PIPELINES
+from bila_sim.data import PIPELINES, Prediction, write_metrics, write_predictions
 
 
 def map_density(attention: np.ndarray, mask: np.ndarray) -> float:
@@ -197,12 +196,10 @@ def evaluate(run: str | Path, split: str = "test", beam: int = 1, data_dir: str 
     name = f"{split}-{tag or f'beam{beam}'}"
     if pipeline not in (None, config.get("pipeline", "caption")):
         name = f"{pipeline}-{name}"
-    (run / f"predictions-{name}.json").write_text(json.dumps(
-        [{"episode": int(k), "prediction": predictions[k], "references": refs}
-         for k, refs in zip(loaded.keys, loaded.data.references, strict=True)],
-        ensure_ascii=False, indent=1) + "\n", encoding="utf-8")
-    (run / f"metrics-{name}.json").write_text(json.dumps({**metrics, "per_item": per_item}, indent=1) + "\n",
-                                              encoding="utf-8")
+    write_predictions(run, name, [Prediction(int(k), predictions[k], refs)
+                                  for k, refs in zip(loaded.keys, loaded.data.references, strict=True)])
+    write_metrics(run, name, metrics, {metric: {int(k): v for k, v in scores.items()}
+                                       for metric, scores in per_item.items()})
     return metrics
 
 

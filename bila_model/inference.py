@@ -15,9 +15,10 @@ import cv2
 import numpy as np
 import torch
 
-from bila_model.data import EpisodeArrays, as_arrays, caption_data, episode_inputs, image_tensors, load_arrays
 from bila_model.devices import resolve
 from bila_model.evaluate import predict
+from bila_model.features import caption_data
+from bila_model.inputs import EpisodeArrays, as_arrays, episode_inputs, image_tensors, load_arrays
 from bila_model.models import DecodeOptions
 from bila_model.runs import load_cam, load_captioner
 from bila_sim import ConfigError, DatasetDir, GeometricAttention, PlacementPolicy, instance_boxes

@@ -69,15 +69,15 @@ from pycocoevalcap.tokenizer.ptbtokenizer import PTBTokenizer
 from bila_sim.errors import ConfigError, MissingDependencyError
 from bila_sim.facts import COLLISION_KINDS, FIRST_OBSTACLE_ID, STATES, Outcome
 from bila_sim.language import (
-    LANGS,
     MAJOR,
+    codes,
     involved_objects,
-    japanese_tokens,
     kind_positions,
     parses,
     predicted_kinds,
     required,
     stated_consequences,
+    tokenize,
 )
 
 NGRAM_METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
@@ -150,9 +150,10 @@ def _ptb_tokenize(sentences: dict[tuple[str, int], str]) -> dict[tuple[str, int]
     return {key: tokens[key][0] for key in sentences}
 
 
-def tokenize_ja(text: str) -> str:
-    """Space-joined SudachiPy mode C tokens, punctuation and spaces dropped (the models' tokenizer)."""
-    return " ".join(japanese_tokens(text))
+def spaced_tokens(text: str, lang: str) -> str:
+    """The language's own tokens joined by spaces (Japanese: SudachiPy mode C, punctuation and spaces
+    dropped: the models' tokenizer), for the scorers of every language but English's PTB."""
+    return " ".join(tokenize(text, lang))
 
 
 def _tokenized(predictions: Mapping[str, str], references: Mapping[str, Sequence[str]],
@@ -164,7 +165,8 @@ def _tokenized(predictions: Mapping[str, str], references: Mapping[str, Sequence
     """
     sentences = {(key, 0): text for key, text in predictions.items()}
     sentences |= {(key, k + 1): ref for key, refs in references.items() for k, ref in enumerate(refs)}
-    tokens = _ptb_tokenize(sentences) if lang == "en" else {k: tokenize_ja(s) for k, s in sentences.items()}
+    tokens = (_ptb_tokenize(sentences) if lang == "en"
+              else {k: spaced_tokens(s, lang) for k, s in sentences.items()})
     res = {key: [tokens[key, 0]] for key in predictions}
     gts = {key: [tokens[key, k + 1] for k in range(len(refs))] for key, refs in references.items()}
     return res, gts
@@ -201,8 +203,8 @@ class CaptionScorer:
         CIDEr-D 0) or in batches gives different numbers from the split's.
         Keys are item ids; ``references[key]`` holds one or more sentences.
         """
-        if lang not in LANGS:
-            raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
+        if lang not in codes():
+            raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(codes())}")
         _check_inputs(predictions, references, "references")
         _check_references(references)
         res, gts = _tokenized(predictions, references, lang)

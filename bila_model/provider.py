@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 import torch
 
-from bila_model.data import as_arrays, episode_inputs, image_tensors
 from bila_model.devices import resolve
+from bila_model.inputs import as_arrays, episode_inputs, image_tensors
 
 
 class CamAttention:

@@ -20,12 +20,10 @@ GPU loads on a machine without one.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import torch
 
-from bila_model.data import Vocabulary
 from bila_model.models import (
     KNN_METHODS,
     CamConfig,
@@ -35,7 +33,9 @@ from bila_model.models import (
     Datastore,
     build_captioner,
 )
+from bila_model.vocab import Vocabulary
 from bila_sim import BilaError
+from bila_sim.files import replacing
 
 
 class RunError(BilaError):
@@ -88,10 +88,11 @@ def record_session(run: Path, session: dict) -> None:
 
 
 def save_atomic(obj: object, path: Path) -> None:
-    """``torch.save`` through a temporary file, so that an interrupted write leaves the old file whole."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """``torch.save`` through a temporary file (`bila_sim.files.replacing`), so that an interrupted write
+    leaves the old file whole; the checkpoint's bytes do not depend on the host or process that wrote it
+    (see `replacing`)."""
+    with replacing(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def cpu_state(module: torch.nn.Module) -> dict[str, torch.Tensor]:

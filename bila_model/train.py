@@ -52,20 +52,6 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from bila_model.data import (
-    IMAGE_SIZE,
-    PAD,
-    CaptionData,
-    Vocabulary,
-    batches,
-    cam_targets,
-    caption_data,
-    captioner_batch,
-    image_batch,
-    limit_indices,
-    load_arrays,
-    scale_images,
-)
 from bila_model.devices import autocast, describe, module_device, precision, to_device, versions
 from bila_model.distributed import (
     Context,
@@ -79,6 +65,18 @@ from bila_model.distributed import (
     session,
 )
 from bila_model.evaluate import cam_metrics
+from bila_model.features import caption_data
+from bila_model.inputs import (
+    IMAGE_SIZE,
+    CaptionData,
+    batches,
+    cam_targets,
+    captioner_batch,
+    image_batch,
+    limit_indices,
+    load_arrays,
+    scale_images,
+)
 from bila_model.models import (
     CAMLESS_METHODS,
     KNN_METHODS,
@@ -92,7 +90,7 @@ from bila_model.models import (
     build_captioner,
     check_method,
 )
-from bila_model.models.nnfcm import Encoded
+from bila_model.models.captioner import Encoded
 from bila_model.runs import (
     cpu_state,
     finished_run,
@@ -103,6 +101,7 @@ from bila_model.runs import (
     save_atomic,
     write_config,
 )
+from bila_model.vocab import PAD, Vocabulary
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import PIPELINES
 from bila_sim.language import tokenize
@@ -219,14 +218,7 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
         run.mkdir(parents=True, exist_ok=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=options.lr, betas=(0.9, 0.999), fused=True)
     rng = np.random.default_rng(options.seed)
-    history = History()
-    last = run / "last.pt"
-    state = on_main(context, _read_last, last)  # rank 0 reads it; every rank resumes from it
-    if state is not None:
-        load_weights(model, state["model"], last)
-        optimizer.load_state_dict(state["optimizer"])
-        history = History(**state["history"])
-        rng.bit_generator.state = state["rng"]
+    history = _resume(run / "last.pt", model, optimizer, rng, context)
 
     def more() -> bool:
         done = len(history.epochs)
@@ -239,34 +231,9 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
         net = data_parallel(_Step(model, loss_of), unused) if context.world > 1 else None
         while more():
             epoch = len(history.epochs)
-            torch.manual_seed(epoch_seed(options.seed, epoch, context.rank))
-            model.train()
-            start, count = time.perf_counter(), 0
-            keys: list[str] = []
-            sums: torch.Tensor | None = None
-            bar = tqdm(list(batches(n_train, options.batch_size, rng)), desc=f"epoch {epoch + 1}/{options.epochs}",
-                       unit="batch", disable=not (progress and main), leave=False)
-            for step, rows in enumerate(bar):
-                batch = make_batch(rows, rng)
-                with autocast(device):
-                    if net is None:
-                        terms = loss_of(to_device(batch, device))
-                    else:
-                        shard = Shard.of(context, len(rows))
-                        terms = net(to_device(shard.rows(batch), device), shard=shard)
-                optimizer.zero_grad(set_to_none=True)
-                terms["loss"].backward()
-                optimizer.step()
-                keys = list(terms)
-                values = mean_over_ranks(context, torch.stack([v.detach().float() for v in terms.values()]))
-                weighted = values.double() * len(rows)  # summed on the device: no wait for it at every step
-                sums = weighted if sums is None else sums + weighted
-                count += len(rows)
-                if not bar.disable and step % 10 == 0:
-                    bar.set_postfix(loss=f"{float(sums[keys.index('loss')]) / count:.3f}", refresh=False)
-            means = dict(zip(keys, (sums / count).tolist(), strict=True)) if sums is not None else {}
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
+            start = time.perf_counter()
+            means = _train_epoch(model, net, loss_of, make_batch, optimizer, rng, options, n_train, epoch, context,
+                                 progress)
             train_seconds = time.perf_counter() - start
             model.eval()
             with torch.no_grad(), autocast(device):
@@ -277,27 +244,86 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
             if options.stop_on not in val:
                 raise ConfigError(f"--stop-on {options.stop_on} is not a validation quantity of this model "
                                   f"(it has {', '.join(val)})")
-            watched = val[options.stop_on]
-            if watched < history.best_val:
-                history.best_val, history.best_epoch = watched, epoch + 1
-                if main:
-                    save_atomic(cpu_state(model), run / "best.pt")
-            row["gl"] = generalization_loss(watched, history.best_val)
-            history.epochs.append(row)
-            if row["gl"] > options.gl_alpha:
-                history.stopped = f"generalization loss {row['gl']:.1f} > {options.gl_alpha} after epoch {epoch + 1}"
-            if main:
-                save_atomic({"model": cpu_state(model), "optimizer": _cpu(optimizer.state_dict()),
-                             "history": asdict(history), "rng": rng.bit_generator.state}, last)
-                write_log(run, history)
-                if progress:
-                    tqdm.write(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.4f}" for k, v in row.items()
-                                                                  if k not in ("epoch",)))
+            _end_epoch(run, model, optimizer, rng, options, history, row, val[options.stop_on], main, progress)
     if not history.stopped and len(history.epochs) >= options.epochs:
         history.stopped = f"reached {options.epochs} epochs"
     if main and history.stopped:
         (run / "history.json").write_text(json.dumps(asdict(history), indent=1) + "\n", encoding="utf-8")
     return history
+
+
+def _resume(last: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, rng: np.random.Generator,
+            context: Context) -> History:
+    """The history of the epochs done, with ``model``, ``optimizer`` and ``rng`` where ``last`` left them
+    (rank 0 reads it; every rank resumes from it); a new history when there is none."""
+    state = on_main(context, _read_last, last)
+    if state is None:
+        return History()
+    load_weights(model, state["model"], last)
+    optimizer.load_state_dict(state["optimizer"])
+    rng.bit_generator.state = state["rng"]
+    return History(**state["history"])
+
+
+def _train_epoch(model: torch.nn.Module, net: nn.Module | None, loss_of: Callable[..., dict[str, torch.Tensor]],
+                 make_batch: Callable[[np.ndarray, np.random.Generator], Batch], optimizer: torch.optim.Optimizer,
+                 rng: np.random.Generator, options: TrainOptions, n_train: int, epoch: int, context: Context,
+                 progress: bool) -> dict[str, float]:
+    """One pass over the training rows in ``rng``'s order (``net``: the DDP wrapper under several processes);
+    the means of the loss terms over the epoch's rows, the same on every rank."""
+    device = context.device
+    torch.manual_seed(epoch_seed(options.seed, epoch, context.rank))
+    model.train()
+    count = 0
+    keys: list[str] = []
+    sums: torch.Tensor | None = None
+    bar = tqdm(list(batches(n_train, options.batch_size, rng)), desc=f"epoch {epoch + 1}/{options.epochs}",
+               unit="batch", disable=not (progress and context.is_main), leave=False)
+    for step, rows in enumerate(bar):
+        batch = make_batch(rows, rng)
+        with autocast(device):
+            if net is None:
+                terms = loss_of(to_device(batch, device))
+            else:
+                shard = Shard.of(context, len(rows))
+                terms = net(to_device(shard.rows(batch), device), shard=shard)
+        optimizer.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        optimizer.step()
+        keys = list(terms)
+        values = mean_over_ranks(context, torch.stack([v.detach().float() for v in terms.values()]))
+        weighted = values.double() * len(rows)  # summed on the device: no wait for it at every step
+        sums = weighted if sums is None else sums + weighted
+        count += len(rows)
+        if not bar.disable and step % 10 == 0:
+            bar.set_postfix(loss=f"{float(sums[keys.index('loss')]) / count:.3f}", refresh=False)
+    means = dict(zip(keys, (sums / count).tolist(), strict=True)) if sums is not None else {}
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return means
+
+
+def _end_epoch(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, rng: np.random.Generator,
+               options: TrainOptions, history: History, row: dict, watched: float, main: bool, progress: bool
+               ) -> None:
+    """Add an epoch's ``row`` to ``history``: whether ``watched`` (its `TrainOptions.stop_on`) is the best
+    so far, its generalization loss and whether training stops; rank 0 writes ``best.pt`` (a new best),
+    ``last.pt`` (to resume from) and the log."""
+    epoch = row["epoch"]
+    if watched < history.best_val:
+        history.best_val, history.best_epoch = watched, epoch
+        if main:
+            save_atomic(cpu_state(model), run / "best.pt")
+    row["gl"] = generalization_loss(watched, history.best_val)
+    history.epochs.append(row)
+    if row["gl"] > options.gl_alpha:
+        history.stopped = f"generalization loss {row['gl']:.1f} > {options.gl_alpha} after epoch {epoch}"
+    if main:
+        save_atomic({"model": cpu_state(model), "optimizer": _cpu(optimizer.state_dict()),
+                     "history": asdict(history), "rng": rng.bit_generator.state}, run / "last.pt")
+        write_log(run, history)
+        if progress:
+            tqdm.write(f"epoch {epoch}: " + ", ".join(f"{k} {v:.4f}" for k, v in row.items() if k not in ("epoch",)))
 
 
 def write_log(run: Path, history: History) -> None:

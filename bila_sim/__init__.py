@@ -5,8 +5,9 @@ starts on the first `Scene.observe` (set ``MUJOCO_GL=egl`` before importing
 mujoco on a machine without a screen).
 
 This module is the public API, what users and bila_model import; the
-subpackages (`world`, `episode`, `language`, `data`, `viz`) export the rest of
-their public names from their own ``__init__``. Quick start::
+subpackages (`world`, `episode`, `language`, `data`, `viz`, `report`) export the rest
+of their public names from their own ``__init__`` (`report`, the card, site and sheet
+made for people, is not imported here). Quick start::
 
     import bila_sim
     scene = bila_sim.make_scene(seed=0, destination="desk")

@@ -15,9 +15,11 @@ from bila_sim.errors import BilaError, ConfigError
 
 
 def _catalog(args: argparse.Namespace) -> None:
+    from bila_sim.language import display_name
     from bila_sim.world.catalog import catalog_dict
 
-    data = catalog_dict()
+    data = {kind: [{"name": e["name"], "name_ja": display_name(e["name"], "ja"), **e} for e in entries]
+            for kind, entries in catalog_dict().items()}
     if args.json:
         print(json.dumps(data, ensure_ascii=False, indent=1))
         return
@@ -80,7 +82,7 @@ def _validate(args: argparse.Namespace) -> None:
 
 def _show(args: argparse.Namespace) -> None:
     from bila_sim.data import DatasetDir, replay_frames
-    from bila_sim.viz import episode_sheet
+    from bila_sim.report.sheet import episode_sheet
 
     if not args.out and not args.video:
         raise ConfigError("show needs --out F.png (the sheet), --video F.webm (the clip), or both")
@@ -90,7 +92,7 @@ def _show(args: argparse.Namespace) -> None:
         episode_sheet(episode, frames, report.agrees, args.out)
         print(f"wrote {args.out} (episode {args.episode})")
     if args.video:
-        from bila_sim.data.browse import episode_clip
+        from bila_sim.report.clips import episode_clip
 
         info, report = episode_clip(args.dir, args.episode, args.video)
         print(f"wrote {args.video} (episode {args.episode}: {info.frames} frames, {info.seconds:.1f} s at half "
@@ -106,14 +108,14 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _card(args: argparse.Namespace) -> None:
-    from bila_sim.data.card import write_card
+    from bila_sim.report.card import write_card
 
-    write_card(args.dir, args.out)
+    write_card(args.dir, args.out, args.base_rates)
     print(f"wrote {args.out}")
 
 
 def _browse(args: argparse.Namespace) -> None:
-    from bila_sim.data.browse import browse
+    from bila_sim.report.browse import browse
 
     summary = browse(args.dir, args.out, args.run or (), args.split, args.limit, not args.no_clips, args.workers)
     print("\n".join(summary.lines()))
@@ -170,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("card", help="write the dataset card (Markdown) of a dataset")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--out", required=True, help="Markdown file to write, e.g. data_cards/NAME.md")
+    p.add_argument("--base-rates", metavar="FILE.json", help="the base-rates-caption-test.json that `bila-model "
+                   "base-rates --data DIR` wrote for this dataset: the baselines' scores (default: none shown)")
     p.set_defaults(func=_card)
     p = sub.add_parser("browse", help="write a static site of a dataset and of captioner runs' outputs")
     p.add_argument("dir", help="dataset folder")

@@ -31,6 +31,11 @@ COLLISION_KINDS = frozenset({"hit", "lands_on"})
 """Kinds that make an episode a collision: the robot touches an obstacle."""
 STATES = ("tips_over", "falls_off", "rolls", "pushed")
 """Changes of state: what became of an instance by the end of the episode."""
+OUTCOME_VERBS = {"hit": "hits", "lands_on": "lands on", "knocks": "knocks", "tips_over": "tips over",
+                 "falls_off": "falls off", "rolls": "rolls", "pushed": "is pushed"}
+"""The one label of each outcome kind, as it reads between its subject and its object ("mug tips
+over", "toy_block hits vase") in the tables, timelines and pages made for people; captions
+have their own words in each language's lexicon."""
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,10 @@
-"""Random captioner inputs of the shapes `bila_model.models.nnfcm.VisualTokens` reads, for the model tests."""
+"""Random captioner inputs of the shapes `bila_model.models.tokens.VisualTokens` reads, for the model tests."""
 
 from __future__ import annotations
 
 import torch
 
-from bila_model.data import CUES, OBSTACLE_TYPES
+from bila_model.inputs import CUES, OBSTACLE_TYPES
 
 BOXES = torch.tensor([[10.0, 10.0, 40.0, 40.0], [50.0, 20.0, 90.0, 70.0], [0.0, 60.0, 30.0, 100.0]])
 

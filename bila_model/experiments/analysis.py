@@ -32,17 +32,17 @@ up as an object that is not in the record (category 3).
 from __future__ import annotations
 
 import json
-import re
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bila_model.metrics import COLLISION_KINDS, LANGS, MAJOR_STATES, GroundTruth, predicted_kinds
+from bila_model.metrics import COLLISION_KINDS, MAJOR_STATES, GroundTruth, predicted_kinds
 from bila_sim import ConfigError, DatasetDir, DatasetError
-from bila_sim.data import ShardReader
-from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, TARGET_ID, Outcome, is_collision
-from bila_sim.language import display_name, involved_objects, primary_object, required
+from bila_sim.data import ShardReader, evaluation_names, read_metrics, read_predictions
+from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, OUTCOME_VERBS, STATES, TARGET_ID, Outcome, is_collision
+from bila_sim.language import codes, display_name, involved_objects, primary_object, required
+from bila_sim.language import get as get_language
 
 SERIOUS = "serious collision description error"
 OBSTACLE = "obstacle description error"
@@ -69,11 +69,9 @@ DEFINITIONS = {
     OTHERS: "None of the above: everything the record requires is stated and nothing more; the sentence differs "
             "from the references in wording, order or which optional minor outcomes it mentions.",
 }
-_KIND_PHRASES = {"tips_over": "tips over", "falls_off": "falls off", "rolls": "rolls", "pushed": "is pushed",
-                 "hit": "is hit", "lands_on": "lands on something"}
-"""What a sentence claims when it states a kind without saying of what (``predicted_kinds`` has no subjects)."""
-_EN_CLAUSE_BREAK = re.compile(r",|\b(?:and then|and|while|so|which|then|but|because|since)\b")
-"""Where the caption grammar's English joiners start a new clause."""
+_KIND_PHRASES = {**{kind: OUTCOME_VERBS[kind] for kind in STATES}, "hit": "is hit", "lands_on": "lands on something"}
+"""What a sentence claims when it states a kind without saying of what (``predicted_kinds`` has no subjects): a
+change of state in its one label (`bila_sim.facts.OUTCOME_VERBS`), an interaction without its other party."""
 
 
 @dataclass(frozen=True)
@@ -139,8 +137,7 @@ def describe_outcome(o: Outcome, names: Mapping[int, str]) -> str:
     """An outcome as a short English clause for a reason ("the robot's hand hits the white cup")."""
     subject = _name(o.subject, names)
     if o.kind in INTERACTIONS:
-        verb = {"hit": "hits", "lands_on": "lands on", "knocks": "knocks"}[o.kind]
-        return f"{subject} {verb} {_name(o.object, names)}"
+        return f"{subject} {OUTCOME_VERBS[o.kind]} {_name(o.object, names)}"
     return f"{subject} {_KIND_PHRASES[o.kind]}"
 
 
@@ -164,16 +161,14 @@ def _objects(names: list[str]) -> str:
 
 
 def repeated_clauses(text: str, lang: str) -> list[tuple[str, int]]:
-    """English clauses with their own subject ("the mug will topple over") that a sentence says more than
-    once, with how often, in order of first mention; ``[]`` for Japanese, whose clauses are not split here.
+    """Clauses with their own subject ("the mug will topple over", cut by the language's own joiners:
+    `bila_sim.language.Language.clauses`) that a sentence says more than once, with how often, in order
+    of first mention; ``[]`` for Japanese, whose clauses are not cut.
 
     No reference repeats such a clause (each states every outcome once), while a decoder caught in a loop
     does ("... and the mug will topple over and the mug will topple over ...").
     """
-    if lang != "en":
-        return []
-    clauses = [" ".join(c.split()) for c in _EN_CLAUSE_BREAK.split(text.lower().rstrip("."))]
-    counts = Counter(c for c in clauses if " will " in f" {c} ")
+    counts = Counter(get_language(lang).clauses(text))
     return [(c, k) for c, k in counts.items() if k > 1]
 
 
@@ -238,8 +233,8 @@ def _over_under(prediction: str, lang: str, truth: GroundTruth, kinds: set[str],
 
 def categorize(prediction: str, truth: GroundTruth, lang: str = "en") -> tuple[str, str]:
     """(category, reason) of one predicted sentence against its episode's record; see the module doc."""
-    if lang not in LANGS:
-        raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
+    if lang not in codes():
+        raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(codes())}")
     if truth.collision != is_collision(truth.outcomes):
         raise ConfigError(f"the ground truth says collision={truth.collision} but its outcomes say "
                          f"{is_collision(truth.outcomes)}; build it from one episode's record (`ground_truth`)")
@@ -300,28 +295,27 @@ def error_analysis(predictions: Sequence[Mapping], cider: Mapping[int, float], t
     return ErrorAnalysis(rows, len(predictions), lang, source)
 
 
-def read_predictions(run: str | Path, name: str = "test-beam1") -> tuple[list[dict], dict[int, float]]:
+def read_evaluation(run: str | Path, name: str = "test-beam1") -> tuple[list[dict], dict[int, float]]:
     """The prediction rows and per-episode CIDEr-D (by episode id) of the evaluation ``name`` in ``run``:
-    the files ``predictions-{name}.json`` and ``metrics-{name}.json`` that `bila_model.evaluate.evaluate` writes."""
-    run = Path(run)
-    paths = [run / f"{kind}-{name}.json" for kind in ("predictions", "metrics")]
-    for path in paths:
-        if not path.exists():
-            raise ConfigError(f"{path} does not exist: evaluate the run first (`bila-model evaluate --run {run}`)")
-    predictions = json.loads(paths[0].read_text(encoding="utf-8"))
-    per_item = json.loads(paths[1].read_text(encoding="utf-8"))["per_item"]["CIDEr-D"]
-    return predictions, {int(k): float(v) for k, v in per_item.items()}
+    its ``predictions-{name}.json`` and ``metrics-{name}.json``, that `bila_model.evaluate.evaluate` writes."""
+    metrics = read_metrics(run, name) if name in evaluation_names(run) else None
+    if metrics is None:
+        raise ConfigError(f"{run} has no predictions and metrics of {name}: evaluate the run first "
+                          f"(`bila-model evaluate --run {run}`)")
+    predictions = [{"episode": p.episode, "prediction": p.prediction, "references": p.references}
+                   for p in read_predictions(run, name)]
+    return predictions, {k: float(v) for k, v in metrics.per_item["CIDEr-D"].items()}
 
 
 def run_error_analysis(run: str | Path, name: str = "test-beam1", n: int = 50,
                        data_dir: str | Path | None = None) -> ErrorAnalysis:
-    """`error_analysis` of a captioner run's evaluation ``name`` (see `read_predictions`), with the ground
+    """`error_analysis` of a captioner run's evaluation ``name`` (see `read_evaluation`), with the ground
     truth of its dataset (``data_dir``, default the one in the run's config) and its caption language."""
     path = Path(run) / "config.json"
     if not path.exists():
         raise ConfigError(f"{run} is not a run folder (no config.json); pass a captioner run that was evaluated")
     config = json.loads(path.read_text(encoding="utf-8"))
-    predictions, cider = read_predictions(run, name)
+    predictions, cider = read_evaluation(run, name)
     truth = load_ground_truth(data_dir or config["data"], [int(p["episode"]) for p in predictions])
     return error_analysis(predictions, cider, truth, n, config["lang"], f"{run} ({name})")
 

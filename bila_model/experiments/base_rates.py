@@ -5,7 +5,7 @@ well. On one split of a dataset this scores, with the very code that scores the
 models (`bila_model.metrics`: the n-gram metrics and the grounded scores):
 
 * ``oracle``, ``template``, ``blind``: the data card's captions
-  (`bila_sim.data.card.baseline_captions`): a fresh grammar caption of the true
+  (`bila_sim.data.baseline_captions`): a fresh grammar caption of the true
   facts (the ceiling), the fixed template with the true target and the true primary
   obstacle, and the template with the true target and what caption/train makes most
   likely (its most common primary obstacle and obstacle consequence);
@@ -19,7 +19,9 @@ models (`bila_model.metrics`: the n-gram metrics and the grounded scores):
 
 The captions are deterministic (the oracle's draws are seeded by the dataset's seed),
 so the same dataset gives the same file. ``bila-model base-rates`` writes
-``base-rates-PIPELINE-SPLIT.md`` and ``.json``.
+``base-rates-PIPELINE-SPLIT.md`` and ``.json``; the JSON's ``dataset_sha256``
+(`bila_sim.DatasetDir.content_sha256`) lets a reader such as the data card check that
+the file is of its dataset.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from bila_model.metrics import HEADLINE_METRICS, CaptionScorer, GroundTruth, gro
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import EpisodeSummary, ShardReader, baseline_captions, blind_choice, load_facts, template_caption
 from bila_sim.facts import TARGET_ID
-from bila_sim.language import LANGS, MAJOR, primary_object
+from bila_sim.language import MAJOR, codes, primary_object
 
 ROWS = ("oracle", "template", "majority", "geometric", "blind")
 """The base-rate captioners, in the order the table lists them."""
@@ -88,12 +90,12 @@ def base_rate_captions(test: Sequence[EpisodeSummary], train: Sequence[EpisodeSu
     obstacle, _ = blind_choice(train)
     whose, kind = common_consequence(train)
     made = baseline_captions(test, train, seed)
-    for lang in LANGS:
+    for lang in codes():
         made[lang]["majority"] = {e.index: template_caption(
             lang, e.target, primary_object(list(e.typed_outcomes), e.names) or obstacle, kind, whose) for e in test}
         made[lang]["geometric"] = {e.index: template_caption(lang, e.target, geometric[e.index] or obstacle,
                                                              kind, whose) for e in test}
-    return {lang: {row: made[lang][row] for row in ROWS} for lang in LANGS}
+    return {lang: {row: made[lang][row] for row in ROWS} for lang in codes()}
 
 
 def base_rates(data_dir: str | Path, pipeline: str = "caption", split: str = "test",
@@ -113,12 +115,14 @@ def base_rates(data_dir: str | Path, pipeline: str = "caption", split: str = "te
                               geometric_obstacles(data_dir, [e.index for e in test], progress))
     truth = {str(e.index): GroundTruth(list(e.typed_outcomes), e.names, e.collision) for e in test}
     obstacle, consequence = blind_choice(train)
-    result: dict = {"data": str(Path(data_dir).resolve()), "pipeline": pipeline, "split": split,
+    result: dict = {"data": str(Path(data_dir).resolve()),
+                    "dataset_sha256": DatasetDir(data_dir).content_sha256(),
+                    "pipeline": pipeline, "split": split,
                     "episodes": len(test), "collisions": sum(e.collision for e in test),
                     "blind_obstacle": obstacle, "blind_consequence": consequence,
                     "common_consequence": list(common_consequence(train)), "scores": {}, "examples": {}}
     with CaptionScorer() as scorer:
-        for lang in LANGS:
+        for lang in codes():
             references = {str(e.index): [t for lg, t in e.captions if lg == lang] for e in test}
             result["scores"][lang] = {}
             for row, captions in made[lang].items():

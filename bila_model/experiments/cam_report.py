@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bila_model.data import EpisodeArrays, cam_targets, load_arrays, obstacle_inputs, pooled_placement
 from bila_model.evaluate import auroc, cam_metrics, f1_score, map_density
+from bila_model.inputs import EpisodeArrays, cam_targets, load_arrays, obstacle_inputs, pooled_placement
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import load_facts

@@ -27,9 +27,9 @@ from matplotlib import font_manager
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from bila_model.data import image_tensors, load_arrays
-from bila_model.experiments.analysis import read_predictions
+from bila_model.experiments.analysis import read_evaluation
 from bila_model.inference import CaptionResult
+from bila_model.inputs import image_tensors, load_arrays
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir, DatasetError, EpisodeRecord
 from bila_sim.data import replay_frames
@@ -226,7 +226,7 @@ def figures_for_runs(data_dir: str | Path, cam_run: str | Path, runs: Mapping[st
     """One figure per chosen episode of evaluated captioner ``runs`` (method name -> run folder) and
     ``index.md`` listing them, in ``out_dir``; returns the PNG paths.
 
-    ``name`` is the evaluation to read (see `bila_model.experiments.analysis.read_predictions`), one for all runs or
+    ``name`` is the evaluation to read (see `bila_model.experiments.analysis.read_evaluation`), one for all runs or
     one per method. Episodes are chosen by `pick_episodes` from the runs' per-item CIDEr-D, or given as
     ``episodes``. The references shown are the full model's run's.
     """
@@ -234,7 +234,7 @@ def figures_for_runs(data_dir: str | Path, cam_run: str | Path, runs: Mapping[st
     if not out_dir.is_dir():
         raise ConfigError(f"{out_dir} is not a folder; create it first")
     names = {m: name for m in runs} if isinstance(name, str) else dict(name)
-    read = {m: read_predictions(run, names[m]) for m, run in runs.items()}
+    read = {m: read_evaluation(run, names[m]) for m, run in runs.items()}
     scores = {m: cider for m, (_, cider) in read.items()}
     if episodes is None:
         picks = pick_episodes(scores, full, n_best, n_worst)

@@ -18,7 +18,6 @@ From the command line: ``python -m bila_model.experiments.outputs --run RUN --sp
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections import Counter
@@ -28,31 +27,30 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from bila_model.data import batches, image_tensors, limit_indices, load_arrays
 from bila_model.experiments.analysis import CATEGORIES, categorize, load_ground_truth
+from bila_model.inputs import batches, image_tensors, limit_indices, load_arrays
 from bila_model.runs import load_cam, read_run
 from bila_sim import BilaError, ConfigError, DatasetDir
+from bila_sim.data import (
+    CamOutput,
+    Category,
+    evaluation_names,
+    read_cam,
+    read_categories,
+    read_metrics,
+    read_predictions,
+    write_cam,
+    write_categories,
+)
 
 SPLITS = ("train", "val", "test")
 DIGITS = 4
 """Decimals kept of p(collision) and of the attention values (the files stay small)."""
 
 
-def _predictions(run: Path, split: str) -> dict[str, list[dict]]:
-    """The rows of every ``predictions-{split}-*.json`` of ``run``, by evaluation name."""
-    out = {}
-    for path in sorted(run.glob(f"predictions-{split}-*.json")):
-        rows = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(rows, list) or not all(isinstance(r, dict) and {"episode", "prediction"} <= set(r)
-                                                 for r in rows):
-            raise ConfigError(f"{path} is not a predictions file of `bila-model evaluate`; delete it or evaluate again")
-        out[path.stem[len("predictions-"):]] = rows
-    return out
-
-
 @torch.no_grad()
 def cam_outputs(cam_run: str | Path, data_dir: str | Path, episodes: list[int], batch_size: int = 32,
-                progress: bool = True) -> list[dict]:
+                progress: bool = True) -> list[CamOutput]:
     """p(collision) and the attention map of the CAM in ``cam_run`` for ``episodes`` of ``data_dir``."""
     cam, _ = load_cam(cam_run)
     arrays = load_arrays(data_dir, episodes, progress=progress)
@@ -64,9 +62,8 @@ def cam_outputs(cam_run: str | Path, data_dir: str | Path, episodes: list[int], 
         result = cam(batch)
         probs = torch.sigmoid(result.logit).numpy()
         for row, p, attention in zip(rows[r], probs, result.attention.numpy(), strict=True):
-            out.append({"episode": int(arrays.index[row]), "collision": bool(arrays.collision[row]),
-                        "p_collision": round(float(p), DIGITS),
-                        "attention": np.round(attention.astype(np.float64), DIGITS).tolist()})
+            out.append(CamOutput(int(arrays.index[row]), bool(arrays.collision[row]), round(float(p), DIGITS),
+                                 np.round(attention.astype(np.float64), DIGITS).tolist()))
         bar.update(len(r))
     bar.close()
     return out
@@ -82,37 +79,27 @@ def write_outputs(run: str | Path, split: str = "test", data_dir: str | Path | N
     config = read_run(run, "captioner")
     data_dir = Path(data_dir or config["data"])
     limit = limit if limit is not None else config.get("limit")
-    evaluations = _predictions(run, split)
+    evaluations = {name: read_predictions(run, name) for name in evaluation_names(run, split)}
     episodes = limit_indices(DatasetDir(data_dir).splits()[config.get("pipeline", "caption")][split], limit)
-    extra = sorted({int(r["episode"]) for rows in evaluations.values() for r in rows} - set(episodes))
+    extra = sorted({r.episode for rows in evaluations.values() for r in rows} - set(episodes))
     episodes = [*episodes, *extra]
     if not episodes:
         raise ConfigError(f"the {split} split of {data_dir}'s caption split is empty: nothing to write")
     written = []
     if config["cam_run"] is not None:  # the "w/o CAM" captioner has none
-        path = run / f"cam-{split}.json"
-        path.write_text(json.dumps({"run": str(run), "cam_run": config["cam_run"], "data": str(data_dir),
-                                    "split": split, "episodes": cam_outputs(config["cam_run"], data_dir, episodes,
-                                                                            progress=progress)})
-                        + "\n", encoding="utf-8")
-        written.append(path)
+        header = {"run": str(run), "cam_run": config["cam_run"], "data": str(data_dir)}
+        written.append(write_cam(run, split, header, cam_outputs(config["cam_run"], data_dir, episodes,
+                                                                 progress=progress)))
     truth = load_ground_truth(data_dir, episodes) if evaluations else {}
     for name, rows in evaluations.items():
-        metrics_path = run / f"metrics-{name}.json"
-        cider = {}
-        if metrics_path.exists():
-            per_item = json.loads(metrics_path.read_text(encoding="utf-8")).get("per_item", {})
-            cider = {int(k): float(v) for k, v in per_item.get("CIDEr-D", {}).items()}
+        metrics = read_metrics(run, name)
+        cider = metrics.per_item.get("CIDEr-D", {}) if metrics is not None else {}
         items = []
         for r in rows:
-            k = int(r["episode"])
-            category, reason = categorize(r["prediction"], truth[k], config["lang"])
-            items.append({"episode": k, "cider": cider.get(k), "category": category, "reason": reason})
-        counts = Counter(i["category"] for i in items)
-        path = run / f"categories-{name}.json"
-        path.write_text(json.dumps({"name": name, "lang": config["lang"], "counts": {c: counts[c] for c in CATEGORIES},
-                                    "episodes": items}, ensure_ascii=False, indent=1) + "\n", encoding="utf-8")
-        written.append(path)
+            category, reason = categorize(r.prediction, truth[r.episode], config["lang"])
+            items.append(Category(r.episode, cider.get(r.episode), category, reason))
+        counts = Counter(i.category for i in items)
+        written.append(write_categories(run, name, config["lang"], {c: counts[c] for c in CATEGORIES}, items))
     return written
 
 
@@ -131,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     except BilaError as error:
         print(f"bila-model: error: {error}", file=sys.stderr)
         return 2
-    episodes = len(json.loads(paths[0].read_text(encoding="utf-8"))["episodes"])
+    run, cam = Path(args.run), read_cam(args.run, args.split)  # else the first evaluation's categories
+    episodes = len(cam if cam is not None else read_categories(run, evaluation_names(run, args.split)[0]))
     print(f"wrote {', '.join(str(p) for p in paths)}: {episodes} episodes, {len(paths) - 1} evaluation(s) "
           f"categorised, in {time.perf_counter() - start:.1f} s")
     return 0

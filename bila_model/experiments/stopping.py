@@ -19,28 +19,29 @@ from pathlib import Path
 from bila_model.metrics import HEADLINE_METRICS
 from bila_model.runs import read_run
 from bila_sim import ConfigError
+from bila_sim.data import read_metrics
 
 
 def stopping_row(run: str | Path) -> dict:
     """What one finished captioner run says of its stopping, and its validation scores."""
     run = Path(run)
     config = read_run(run, "captioner")
-    history_path, metrics_path = run / "history.json", run / "metrics-val-beam1.json"
+    history_path = run / "history.json"
     if not history_path.exists():
         raise ConfigError(f"{run} has not finished training: re-run its training command first")
-    if not metrics_path.exists():
+    metrics = read_metrics(run, "val-beam1")
+    if metrics is None:
         raise ConfigError(f"{run} has no validation scores: run `bila-model evaluate --run {run} --split val`")
     history = json.loads(history_path.read_text(encoding="utf-8"))
     with open(run / "log.csv", encoding="utf-8") as f:
         log = {int(r["epoch"]): r for r in csv.DictReader(f)}
     kept = log[history["best_epoch"]]
-    metrics = json.loads(metrics_path.read_text(encoding="utf-8"))
     return {"run": run.name, "method": config["method"], "seed": config["train"]["seed"],
             "stop_on": config["train"].get("stop_on", "loss"), "epochs": len(history["epochs"]),
             "best_epoch": history["best_epoch"], "stopped": history["stopped"],
             "train_seconds": sum(float(r["train_seconds"]) for r in log.values()),
             "val_ce": float(kept["val_ce"]), "val_nce": float(kept["val_nce"]),
-            **{k: metrics[k] for k in HEADLINE_METRICS}}
+            **{k: metrics.corpus[k] for k in HEADLINE_METRICS}}
 
 
 def compare_stopping(runs: list[str | Path]) -> dict:

@@ -1,46 +1,69 @@
-"""The captioning models and the collision attention model, and the one factory that builds a captioner.
+"""The captioning models and the collision attention model, and the one table of captioners.
 
-Every captioner shares `encode` / `decode` / `forward` (see `bila_model.models.nnfcm.CaptionModel`),
-so training, the datastore and decoding treat them alike.
+Every captioner shares `encode` / `decode` / `forward` (see `bila_model.models.captioner.CaptionModel`),
+so training, the datastore and decoding treat them alike. `CAPTIONERS` says, per method, how it is
+built and what it reads and decodes with; every list of methods (the CLI's ``--method`` choices,
+which read no CAM, which decode with the datastore) is read off it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from bila_model.models.baselines import RFCM, SAT
 from bila_model.models.cam import CamConfig, CollisionAttentionModel
+from bila_model.models.captioner import CaptionerConfig, CaptionModel
 from bila_model.models.decode import DecodeOptions, generate
 from bila_model.models.knn import Datastore, DatastoreBuilder
-from bila_model.models.nnfcm import NNFCM, CaptionerConfig, CaptionModel
+from bila_model.models.nnfcm import NNFCM
 from bila_sim.errors import ConfigError
 
-METHODS = ("nnfcm", "nnfcm-no-nncm", "nnfcm-no-cam", "rfcm", "sat")
+
+@dataclass(frozen=True)
+class Captioner:
+    """A method of the table: how its model is built, and what it reads and decodes with."""
+
+    build: Callable[[CaptionerConfig], CaptionModel]
+    reads_cam: bool = True
+    """False: it reads the images themselves (`bila_model.models.tokens.VisualTokens` without a CAM)."""
+    datastore: bool = False
+    """It decodes with the NNCM's kNN datastore, built after training (`bila_model.models.knn`)."""
+
+
+def _nnfcm(use_cam: bool) -> Callable[[CaptionerConfig], CaptionModel]:
+    return lambda config: NNFCM(dataclasses.replace(config, use_cam=use_cam))
+
+
+CAPTIONERS: dict[str, Captioner] = {
+    "nnfcm": Captioner(_nnfcm(True), datastore=True),
+    "nnfcm-no-nncm": Captioner(_nnfcm(True)),  # NNFCM decoded without its datastore (lambda = 0)
+    "nnfcm-no-cam": Captioner(_nnfcm(False), reads_cam=False, datastore=True),
+    "rfcm": Captioner(RFCM),
+    "sat": Captioner(SAT),
+}
 """Captioners: the full model, its two ablations, and the paper's two baselines."""
 
-
-CAMLESS_METHODS = ("nnfcm-no-cam",)
-"""Methods that read no CAM: the images themselves (`bila_model.models.nnfcm.VisualTokens`)."""
-
-KNN_METHODS = ("nnfcm", "nnfcm-no-cam")
+METHODS = tuple(CAPTIONERS)
+"""The ``--method`` choices, the full model first (the default)."""
+CAMLESS_METHODS = tuple(name for name, c in CAPTIONERS.items() if not c.reads_cam)
+"""Methods that read no CAM: the images themselves."""
+KNN_METHODS = tuple(name for name, c in CAPTIONERS.items() if c.datastore)
 """Methods that decode with the NNCM's datastore (``nnfcm-no-nncm`` is NNFCM with lambda = 0)."""
 
 
 def check_method(method: str) -> None:
-    if method not in METHODS:
+    if method not in CAPTIONERS:
         raise ConfigError(f"unknown method {method!r}; valid methods are: {', '.join(METHODS)}")
 
 
 def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
-    """The model of ``method``: all share `encode` / `decode` / `forward` (see `bila_model.models.baselines`)."""
+    """The model of ``method`` (`CAPTIONERS`)."""
     check_method(method)
-    if method == "rfcm":
-        return RFCM(config)
-    if method == "sat":
-        return SAT(config)
-    return NNFCM(dataclasses.replace(config, use_cam=method != "nnfcm-no-cam"))
+    return CAPTIONERS[method].build(config)
 
 
-__all__ = ["CAMLESS_METHODS", "KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig", "CaptionModel",
-           "CaptionerConfig", "CollisionAttentionModel", "Datastore", "DatastoreBuilder", "DecodeOptions",
-           "build_captioner", "check_method", "generate"]
+__all__ = ["CAMLESS_METHODS", "CAPTIONERS", "KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig",
+           "CaptionModel", "Captioner", "CaptionerConfig", "CollisionAttentionModel", "Datastore",
+           "DatastoreBuilder", "DecodeOptions", "build_captioner", "check_method", "generate"]

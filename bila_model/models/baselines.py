@@ -33,19 +33,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from bila_model.data import PAD
-from bila_model.models.nnfcm import (
-    IMAGE_GRID,
-    CaptionerConfig,
-    Encoded,
-    StepCache,
-    VisualTokens,
-    attend,
-    attend_appending,
-    key_padding,
-    memory_keys,
-    token_cross_entropy,
-)
+from bila_model.models.attention import attend, attend_appending, key_padding, memory_keys
+from bila_model.models.captioner import CaptionerConfig, Encoded, StepCache, token_cross_entropy
+from bila_model.models.tokens import IMAGE_GRID, VisualTokens
+from bila_model.vocab import PAD
 
 if TYPE_CHECKING:
     from bila_model.distributed import Shard

@@ -9,7 +9,7 @@ each obstacle. Read top to bottom:
 * obstacle heads (``mode="supervised"``): for every obstacle box, its region of the attended
   features, the attention inside it, its box code and its geometric cues (how much of the
   planned placement falls on its visible pixels, in and near its box, how much of the image it
-  covers, how far behind the placement it stands; `bila_model.data.CUES`) -> will it be touched,
+  covers, how far behind the placement it stands; `bila_model.inputs.CUES`) -> will it be touched,
   and which catalogue type it is;
 * perception branch: features * (1 + attention) -> collision logit, reading in the supervised
   mode also the strongest evidence of any obstacle (the obstacle heads' hidden features, max-pooled).
@@ -21,7 +21,7 @@ Two modes (`CamConfig.mode`):
   map to localise anything (measured: 0.93x its image mean on the touched objects).
 * ``"supervised"`` (the default): privileged supervision from the simulator, beyond the paper.
   The map is trained towards the touched obstacles' pixels (binary cross-entropy per cell
-  against the share of the cell they cover, `bila_model.data.cam_targets`), and the obstacle
+  against the share of the cell they cover, `bila_model.inputs.cam_targets`), and the obstacle
   heads towards which obstacles are touched and what they are.
 
 The map is an explicit input of the captioner; the frozen encoder's features, and in the
@@ -37,7 +37,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from bila_model.data import CUES, IMAGE_SIZE, OBSTACLE_TYPES
+from bila_model.inputs import CUES, IMAGE_SIZE, OBSTACLE_TYPES
 from bila_model.models.regions import roi_pool
 from bila_sim.errors import ConfigError
 
@@ -45,6 +45,10 @@ if TYPE_CHECKING:
     from bila_model.distributed import Shard
 
 CAM_MODES = ("supervised", "paper")
+CAM_INPUTS = ("features", "attention", "target_map", "touch", "types")
+"""What a captioner reads of the frozen CAM (`CollisionAttentionModel.captioner_inputs`), the one list of
+them: the captioners' tokens (`bila_model.models.tokens.VisualTokens`) and the cached features
+(`bila_model.features.cam_features`) both name them by it."""
 
 
 @dataclass(frozen=True)
@@ -131,7 +135,7 @@ class CollisionAttentionModel(nn.Module):
     def forward(self, batch: dict[str, torch.Tensor]) -> CamOutput:
         """``batch``: the float images ``rgbd`` (B, 4, 112, 112), ``placement`` (B, 1, 112, 112) and
         ``target`` (B, 4, 112, 112), and the obstacles' ``boxes`` (B, K, 4) pixels, ``box_code``
-        (B, K, 7) and ``cues`` (B, K, len(CUES)) (`bila_model.data.image_tensors`)."""
+        (B, K, 7) and ``cues`` (B, K, len(CUES)) (`bila_model.inputs.image_tensors`)."""
         features = self.scene(torch.cat([batch["rgbd"], batch["placement"]], dim=1))
         target_map = self.target_encoder(batch["target"])
         t = self.target_proj(target_map.mean(dim=(2, 3)))
@@ -158,6 +162,14 @@ class CollisionAttentionModel(nn.Module):
             type_logit = features.new_zeros(b, k, len(OBSTACLE_TYPES))
         return CamOutput(features, t, target_map, attention, map_logit, attention_logit, logit, touch_logit,
                          type_logit)
+
+    def captioner_inputs(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """`CAM_INPUTS` of ``batch`` (as `forward`'s): the feature maps and the attention map as they are,
+        and the obstacle heads' logits as what they mean, the touch probability (B, K) and the catalogue
+        type distribution (B, K, types)."""
+        out = self(batch)
+        return dict(zip(CAM_INPUTS, (out.features, out.attention, out.target_map, torch.sigmoid(out.touch_logit),
+                                     torch.softmax(out.type_logit, -1)), strict=True))
 
     def loss(self, out: CamOutput, targets: dict[str, torch.Tensor], shard: Shard | None = None
              ) -> dict[str, torch.Tensor]:

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import torch
 from torch.nn import functional as F
 
-from bila_model.data import BOS, EOS, PAD
+from bila_model.models.captioner import CaptionModel, Encoded, StepCache
 from bila_model.models.knn import Datastore
-from bila_model.models.nnfcm import CaptionModel, Encoded, StepCache
+from bila_model.vocab import BOS, EOS, PAD
 from bila_sim import ConfigError
 
 SURE_MARGIN = 1e-4

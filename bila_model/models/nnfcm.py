@@ -31,49 +31,19 @@ Loss: 0.9 cross-entropy + 5 InfoNCE, as in the paper.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from bila_model.data import CUES, OBSTACLE_TYPES, PAD
-from bila_model.models.regions import roi_pool
+from bila_model.models.attention import attend, attend_appending, key_padding, memory_keys
+from bila_model.models.captioner import CaptionerConfig, Encoded, StepCache, token_cross_entropy
+from bila_model.models.tokens import VisualTokens
+from bila_model.vocab import PAD
 
 if TYPE_CHECKING:  # only the type: a shard's methods do the collectives
     from bila_model.distributed import Shard
-
-IMAGE_GRID = 7
-"""Image tokens per side."""
-
-
-@dataclass(frozen=True)
-class CaptionerConfig:
-    """A captioner's architecture and loss weights (stored in a captioner run's config)."""
-
-    vocab_size: int  # tokens of the training split's vocabulary, specials included
-    feature_channels: int = 64  # channels of the frozen CAM's feature maps (`CamConfig.channels`)
-    d_model: int = 128  # width of every token and of the kNN keys
-    heads: int = 4  # attention heads per layer
-    ff: int = 256  # hidden size of each feed-forward block
-    n_encoder: int = 2  # CAIE layers (the paper's N_I)
-    n_decoder: int = 2  # CAMD layers (the paper's N_d)
-    max_len: int = 64  # positions of the text embedding (longest caption, with <bos> / <eos>)
-    dropout: float = 0.1
-    use_cam: bool = True  # False: the "w/o CAM" ablation, tokens from the images, no CAM at all
-    lambda_ce: float = 0.9  # weight of the cross-entropy in the loss (the paper's)
-    lambda_nce: float = 5.0  # weight of the symmetric InfoNCE in the loss (the paper's)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def key_padding(pad: torch.Tensor | None) -> torch.Tensor | None:
-    """``pad`` as an attention key padding mask, or None for a batch of no rows: torch's attention cannot
-    reshape a mask of no rows, and there is nothing to mask (under torchrun a rank's share of a last
-    batch may be empty, and it still runs its forward and backward with the others)."""
-    return pad if pad is not None and pad.shape[0] else None
 
 
 class CrossBlock(nn.Module):
@@ -112,188 +82,6 @@ class DecoderBlock(nn.Module):
         z = self.norms[0](x + self.drop(self.cross(x, memory, memory, key_padding_mask=key_padding(memory_pad),
                                                    need_weights=False)[0]))
         return self.norms[1](z + self.drop(self.ff(z))), z
-
-
-@dataclass
-class Encoded:
-    """The encoder's output for a batch: computed once per sample, reused at every decoding step."""
-
-    memory: torch.Tensor
-    memory_pad: torch.Tensor
-    prefix: torch.Tensor
-    image_vector: torch.Tensor
-
-    def repeat(self, n: int) -> Encoded:
-        """Each sample ``n`` times (for beam search)."""
-        return Encoded(*(t.repeat_interleave(n, dim=0) for t in
-                         (self.memory, self.memory_pad, self.prefix, self.image_vector)))
-
-
-@dataclass
-class StepCache:
-    """What incremental decoding carries from one step to the next (`CaptionModel.start_decoding`), all
-    batch-first: ``fixed`` is per sample (the memory's attention keys and values, computed once), ``state``
-    grows or changes with the prefix (its keys and values, an LSTM's state) and follows a beam's reordering."""
-
-    fixed: dict[str, torch.Tensor]
-    state: dict[str, torch.Tensor]
-
-    def select(self, rows: torch.Tensor) -> StepCache:
-        """Only ``rows`` (indices), e.g. the hypotheses still unfinished."""
-        return StepCache({k: v.index_select(0, rows) for k, v in self.fixed.items()},
-                         {k: v.index_select(0, rows) for k, v in self.state.items()})
-
-
-def split_heads(x: torch.Tensor, heads: int) -> torch.Tensor:
-    """(B, T, h * e) -> (B, h, T, e), the layout of `F.scaled_dot_product_attention`."""
-    b, t, _ = x.shape
-    return x.view(b, t, heads, -1).transpose(1, 2)
-
-
-def memory_keys(attn: nn.MultiheadAttention, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``attn``'s keys and values of ``memory`` (B, L, d), split into heads: computed once per sample
-    instead of at every decoding step."""
-    d = memory.shape[-1]
-    kv = F.linear(memory, attn.in_proj_weight[d:], attn.in_proj_bias[d:])
-    return split_heads(kv[..., :d], attn.num_heads), split_heads(kv[..., d:], attn.num_heads)
-
-
-def attend(attn: nn.MultiheadAttention, query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor,
-           mask: torch.Tensor | None = None) -> torch.Tensor:
-    """``attn(query, ...)`` (B, 1, d) in eval mode over keys and values already projected (`memory_keys`);
-    ``mask`` (B, 1, 1, L) is True where a key takes part."""
-    d = query.shape[-1]
-    q = split_heads(F.linear(query, attn.in_proj_weight[:d], attn.in_proj_bias[:d]), attn.num_heads)
-    out = F.scaled_dot_product_attention(q, keys, values, attn_mask=mask)
-    return attn.out_proj(out.transpose(1, 2).reshape(query.shape))
-
-
-def attend_appending(attn: nn.MultiheadAttention, x: torch.Tensor, state: dict[str, torch.Tensor], name: str
-                     ) -> torch.Tensor:
-    """Self-attention of the newest position ``x`` (B, 1, d) over the earlier ones, whose keys and values
-    ``state[name + "k"]`` / ``state[name + "v"]`` it extends by its own (unmasked: decoding stops a
-    hypothesis at its first <eos> or <pad>, so its prefix holds no padding)."""
-    q, k, v = F.linear(x, attn.in_proj_weight, attn.in_proj_bias).chunk(3, dim=-1)
-    keys = state[name + "k"] = torch.cat([state[name + "k"], split_heads(k, attn.num_heads)], dim=2)
-    values = state[name + "v"] = torch.cat([state[name + "v"], split_heads(v, attn.num_heads)], dim=2)
-    out = F.scaled_dot_product_attention(split_heads(q, attn.num_heads), keys, values)
-    return attn.out_proj(out.transpose(1, 2).reshape(x.shape))
-
-
-CAM_INPUTS = ("features", "attention", "target_map", "touch", "types")
-"""The frozen CAM's outputs a captioner reads (`bila_model.data.cam_features`)."""
-PIXEL_INPUTS = ("pixels", "target_pixels")
-"""What the "w/o CAM" captioner reads instead: the images themselves (uint8)."""
-SCENE_INPUTS = ("placement", "boxes", "box_code", "box_mask", "cues")
-"""What every captioner reads of the scene: the placement map (14 x 14), the obstacles' pixel boxes,
-box codes, mask and geometric cues (`bila_model.data.obstacle_cues`)."""
-PATCH = 16
-"""Pixels per side of an image patch of the "w/o CAM" captioner (112 / 16 = `IMAGE_GRID`)."""
-
-
-class VisualTokens(nn.Module):
-    """The tokens every captioner is given (step 1 above), shared by NNFCM and the baselines (RFCM, SAT)
-    so that all methods get the same inputs (SAT attends to the image and target tokens only).
-
-    With the CAM (``use_cam``): image tokens of [features, attention, placement] pooled to 7x7; target
-    tokens of the target feature map pooled to 4x4; obstacle tokens of the region features in each box,
-    the map inside it, its box code, its geometric cues and what the CAM's obstacle heads say of it
-    (touch probability, catalogue type distribution: identity and, through the catalogue, attributes).
-
-    Without (the "w/o CAM" ablation): no CAM at all, neither its features nor its map nor its
-    obstacle heads. The images are cut into patches and embedded linearly (a ViT-style stem trained with
-    the captioner): 16 px patches of RGB-D + placement for the 7x7 image tokens, 28 px patches of the
-    target's RGB-D for the 4x4 target tokens, and for the obstacles the pixels in their boxes (4x4
-    bilinear samples) with the same box codes and cues.
-    """
-
-    def __init__(self, config: CaptionerConfig, image_size: int = 112) -> None:
-        super().__init__()
-        self.use_cam = config.use_cam
-        self.image_size = image_size
-        c, d = config.feature_channels, config.d_model
-        geometry = 7 + len(CUES)
-        if self.use_cam:
-            self.image_proj = nn.Linear(c + 2, d)
-            self.target_proj = nn.Linear(c, d)
-            self.obstacle_proj = nn.Linear(c * 4 + 4 + geometry + 1 + len(OBSTACLE_TYPES), d)
-        else:
-            self.image_proj = nn.Linear(5 * PATCH * PATCH, d)
-            self.target_proj = nn.Linear(4 * (image_size // 4) ** 2, d)
-            self.obstacle_proj = nn.Linear(5 * 16 + geometry, d)
-        self.image_pos = nn.Parameter(torch.zeros(1, IMAGE_GRID * IMAGE_GRID, d))
-        nn.init.normal_(self.image_pos, std=0.02)
-
-    def forward(self, inputs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``inputs``: `SCENE_INPUTS` and either `CAM_INPUTS` or `PIXEL_INPUTS`. Shapes: features and
-        target_map (B, C, 14, 14); attention, placement (B, 14, 14); touch (B, K); types (B, K, types);
-        pixels (B, 5, 112, 112) and target_pixels (B, 4, 112, 112) uint8; boxes (B, K, 4) pixels;
-        box_code (B, K, 7); box_mask (B, K) True where a box exists; cues (B, K, len(CUES)).
-
-        Returns image (B, 49, d), target (B, 16, d), obstacle (B, K, d) tokens and the
-        obstacles' padding mask (B, K), True where there is no box.
-        """
-        boxes = inputs["boxes"]
-        geometry = torch.cat([inputs["box_code"], inputs["cues"]], dim=-1)
-        if self.use_cam:
-            features, attention = inputs["features"], inputs["attention"]
-            grid = torch.cat([features, attention[:, None], inputs["placement"][:, None]], dim=1)
-            image = F.adaptive_avg_pool2d(grid, IMAGE_GRID).flatten(2).transpose(1, 2)
-            target = F.adaptive_avg_pool2d(inputs["target_map"], 4).flatten(2).transpose(1, 2)
-            regions = torch.cat([roi_pool(features, boxes, self.image_size),
-                                 roi_pool(attention[:, None], boxes, self.image_size),
-                                 geometry, inputs["touch"][..., None], inputs["types"]], dim=-1)
-        else:
-            pixels = inputs["pixels"].float() / 255.0
-            image = patches(pixels, PATCH)
-            target = patches(inputs["target_pixels"].float() / 255.0, self.image_size // 4)
-            regions = torch.cat([roi_pool(pixels, boxes, self.image_size, grid=4), geometry], dim=-1)
-        image = self.image_proj(image) + self.image_pos
-        target = self.target_proj(target)
-        obstacles = self.obstacle_proj(regions)
-        # An episode may see no obstacle at all: keep one always-valid slot for attention.
-        pad = ~inputs["box_mask"]
-        pad[:, 0] = False
-        return image, target, obstacles, pad
-
-
-def patches(images: torch.Tensor, size: int) -> torch.Tensor:
-    """(B, C, H, W) -> (B, H/size * W/size, C * size * size): non-overlapping patches, row by row."""
-    b, c, h, w = images.shape
-    n = (h // size) * (w // size)  # not -1 in the reshape: a batch may have no rows (a rank's empty share)
-    return F.unfold(images, size, stride=size).transpose(1, 2).reshape(b, n, c * size * size)
-
-
-class CaptionModel(Protocol):
-    """What training, decoding and evaluation need of a captioner (NNFCM, RFCM, SAT)."""
-
-    config: CaptionerConfig
-
-    def encode(self, inputs: dict[str, torch.Tensor]) -> Encoded:
-        """The encoder's output for a batch of `VisualTokens` inputs (and anything else, e.g. ``tokens``)."""
-        ...
-
-    def decode(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (B, T, V) and the states the datastore keys on (B, T, d)."""
-        ...
-
-    def decode_step(self, enc: Encoded, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (B, V) and datastore states (B, d) of the last position only (for decoding)."""
-        ...
-
-    def start_decoding(self, enc: Encoded) -> StepCache:
-        """The cache `decode_next` starts from: what every step reuses, computed once."""
-        ...
-
-    def decode_next(self, cache: StepCache, token: torch.Tensor, position: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """`decode_step`'s logits (B, V) and states (B, d) after appending ``token`` (B,) at text
-        ``position`` (<bos> is 0) to the prefix ``cache`` holds, computing that position only (eval mode:
-        no dropout); updates ``cache.state``."""
-        ...
-
-    def __call__(self, batch: dict[str, torch.Tensor], shard: Shard | None = None) -> dict[str, torch.Tensor]:
-        """Teacher-forced loss terms ("loss" and its parts); with ``shard``, this rank's shares."""
-        ...
 
 
 class NNFCM(nn.Module):
@@ -407,18 +195,6 @@ class NNFCM(nn.Module):
         keep = (tokens != PAD).unsqueeze(-1).float()
         text = (self.text_features(tokens) * keep).sum(1) / keep.sum(1)
         return self.image_vec(enc.image_vector), self.text_vec(text)
-
-
-def token_cross_entropy(logits: torch.Tensor, gold: torch.Tensor, shard: Shard | None = None) -> torch.Tensor:
-    """Mean cross-entropy of logits (B, T, V) against gold next tokens (B, T), padding ignored.
-
-    With ``shard``: this rank's share of the mean over the tokens of the whole global batch.
-    """
-    logits, gold = logits.reshape(-1, logits.shape[-1]), gold.reshape(-1)
-    if shard is None:
-        return F.cross_entropy(logits, gold, ignore_index=PAD)
-    total = F.cross_entropy(logits, gold, ignore_index=PAD, reduction="sum")
-    return shard.share(total, (gold != PAD).sum())
 
 
 def info_nce(image: torch.Tensor, text: torch.Tensor, logit_scale: torch.Tensor, shard: Shard | None = None

@@ -26,7 +26,6 @@ torch (docs/loading.md says why).
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from bila_sim.data.schema import MANIFEST, SCHEMA_VERSION
 from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, ShardReader
 from bila_sim.data.splits import PARTS
 from bila_sim.errors import ConfigError, MissingDependencyError
+from bila_sim.files import replacing
 
 FORMATS = ("hf",)
 """Export formats ``bila-sim export --format`` knows."""
@@ -196,43 +196,40 @@ def export_hf(root: str | Path, out: str | Path, splits: list[str] | None = None
     if missing:
         raise DatasetError(f"{data.path}: splits.json lists episodes {missing[:5]} that no shard holds; "
                            f"run `bila-sim validate {data.path}` and regenerate the missing shards")
-    tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
     report = ExportReport(out, "hf")
     readers: dict[str, ShardReader] = {}
     bars = ds.is_progress_bar_enabled()
     ds.disable_progress_bars()  # one bar per parquet file says nothing; the report says what was written
     try:
-        tmp.mkdir()
-        for config in chosen:
-            (tmp / config).mkdir()
-            report.rows[config] = {}
-            for part in PARTS:
-                indices = [int(i) for i in table[config].get(part, [])]
-                split = HF_SPLITS[part]
-                report.rows[config][split] = len(indices)
-                n_files = math.ceil(len(indices) / rows_per_file)  # none for an empty part: `datasets`
-                # refuses a split of no rows, so the configuration simply lacks that split
-                for f in range(n_files):
-                    chunk = indices[f * rows_per_file:(f + 1) * rows_per_file]
-                    path = tmp / config / f"{split}-{f:05d}-of-{n_files:05d}.parquet"
-                    rows = []
-                    for index in chunk:
-                        file, row = where[index]
-                        if file not in readers:
-                            readers[file] = ShardReader(data.path / file)
-                        rows.append(hf_row(readers[file], row))
-                    columns = {name: [r[name] for r in rows] for name in features}
-                    ds.Dataset.from_dict(columns, features=features).to_parquet(path, batch_size=ROWS_PER_GROUP)
-        shutil.copyfile(data.path / MANIFEST, tmp / "bila_manifest.json")
-        (tmp / "README.md").write_text(_card(data, chosen, report), encoding="utf-8")
-        os.replace(tmp, out)
+        with replacing(out) as tmp:
+            tmp.mkdir()
+            for config in chosen:
+                (tmp / config).mkdir()
+                report.rows[config] = {}
+                for part in PARTS:
+                    indices = [int(i) for i in table[config].get(part, [])]
+                    split = HF_SPLITS[part]
+                    report.rows[config][split] = len(indices)
+                    n_files = math.ceil(len(indices) / rows_per_file)  # none for an empty part: `datasets`
+                    # refuses a split of no rows, so the configuration simply lacks that split
+                    for f in range(n_files):
+                        chunk = indices[f * rows_per_file:(f + 1) * rows_per_file]
+                        path = tmp / config / f"{split}-{f:05d}-of-{n_files:05d}.parquet"
+                        rows = []
+                        for index in chunk:
+                            file, row = where[index]
+                            if file not in readers:
+                                readers[file] = ShardReader(data.path / file)
+                            rows.append(hf_row(readers[file], row))
+                        columns = {name: [r[name] for r in rows] for name in features}
+                        ds.Dataset.from_dict(columns, features=features).to_parquet(path, batch_size=ROWS_PER_GROUP)
+            shutil.copyfile(data.path / MANIFEST, tmp / "bila_manifest.json")
+            (tmp / "README.md").write_text(_card(data, chosen, report), encoding="utf-8")
     finally:
         if bars:
             ds.enable_progress_bars()
         for reader in readers.values():
             reader.close()
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return report
 
 

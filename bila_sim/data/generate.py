@@ -18,7 +18,7 @@ HDF5 file (temporary name, fsync, rename), so both give the same bytes.
   one actor per CPU of the cluster. An actor writes its shard with
   `write_shard` into a private folder of its own node and returns the bytes;
   the driver (this process) writes them into the output folder under a
-  temporary name and renames them (`write_bytes_atomic`). So the nodes need no
+  temporary name and renames them (`bila_sim.files.replacing`). So the nodes need no
   shared filesystem, and a shard file in the output folder is whole whoever
   made it. Byte identity with the local pool holds where the actors render
   and simulate as this machine does (same packages, same CPU kind, llvmpipe):
@@ -38,7 +38,6 @@ import json
 import multiprocessing as mp
 import os
 import queue
-import socket
 import subprocess
 import sys
 import time
@@ -59,6 +58,7 @@ from bila_sim.data.shards import DatasetError, EncodedEpisode, ShardReader, sha2
 from bila_sim.data.splits import PIPELINES, EpisodeInfo, make_splits
 from bila_sim.episode.run import Episode, EpisodeRejected, run_episode
 from bila_sim.errors import ConfigError, SceneSamplingError
+from bila_sim.files import write_bytes, write_text
 from bila_sim.world import render
 
 
@@ -249,20 +249,6 @@ def shard_bytes(job: _Job, workdir: Path, tick: Callable[[int], None] | None = N
     return stats, data, hashlib.sha256(data).hexdigest()
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` as `write_shard` does: a temporary name, fsync, rename."""
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _existing_stats(path: Path, job: _Job) -> ShardStats | None:
     """Stats of a finished shard that matches ``job``; None if it must be (re)made."""
     with ShardReader(path) as reader:
@@ -406,12 +392,12 @@ def _run_jobs(jobs: list[_Job], workers: int, attempts: int, progress: bool) -> 
 def _run_jobs_ray(jobs: list[_Job], out: Path, workers: int | None, attempts: int, progress: bool,
                   address: str) -> tuple[ShardStats, list[str]]:
     """The shards of ``jobs`` made by Ray actors (`shard_bytes`), written here into ``out``."""
-    from bila_sim.data import ray_backend
+    from bila_sim.data import ray_backend, ray_cluster
 
     total = ShardStats()
     if not jobs:
         return total, []
-    with (ray_backend.connect(address, workers or os.cpu_count() or 1) as ray,
+    with (ray_cluster.connect_ray(address, workers or os.cpu_count() or 1) as ray,
           ray_backend.ActorPool(ray, min(workers or len(jobs), len(jobs)), fingerprint) as pool):
         bar = tqdm(total=attempts, unit="ep", disable=not progress, smoothing=0.05)
 
@@ -423,7 +409,7 @@ def _run_jobs_ray(jobs: list[_Job], out: Path, workers: int | None, attempts: in
             if hashlib.sha256(data).hexdigest() != digest:
                 raise DatasetError(f"{shard_name(job.shard)}: the bytes received differ from the ones its "
                                    "Ray actor wrote; re-run the same command")
-            write_bytes_atomic(out / shard_name(job.shard), data)
+            write_bytes(out / shard_name(job.shard), data)
             total.add(stats)
         show(attempts)
         report = pool.report
@@ -473,7 +459,4 @@ def write_index(out: Path, seed: int, config: GeneratorConfig) -> dict[str, dict
 
 
 def _write_json(path: Path, data: object) -> None:
-    # Host and pid: parts on several machines may write the same index into one shared folder at once.
-    tmp = path.with_name(path.name + f".tmp-{socket.gethostname()}-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(path, json.dumps(data, indent=1, sort_keys=True) + "\n")

@@ -1,8 +1,8 @@
 """Ray actors that make shards (``bila-sim generate --ray [ADDRESS]``).
 
-Only `bila_sim.data.generate` uses this module, and only with ``--ray``: it
-imports ray lazily (``import bila_sim`` never imports ray). It knows nothing
-of datasets: `ActorPool.run` calls a picklable function ``make(job, workdir,
+Only `bila_sim.data.generate` uses this module, and only with ``--ray``, on a
+Ray connected through `bila_sim.data.ray_cluster` (``import bila_sim`` never
+imports ray). It knows nothing of datasets: `ActorPool.run` calls a picklable function ``make(job, workdir,
 tick)`` for each job on an actor and yields what it returns.
 
 Choices, and why:
@@ -57,11 +57,10 @@ import tempfile
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from bila_sim.errors import BilaError, ConfigError, MissingDependencyError
+from bila_sim.errors import BilaError, ConfigError
 
 JOB_TRIES = 3
 """How many actors a job may be given (each retries it `MAX_TASK_RETRIES` times on restarts) before the run fails."""
@@ -71,14 +70,6 @@ POLL_SECONDS = 0.2
 WORKDIR_PREFIX = "bila-ray-"
 """The actors' private folders: ``bila-ray-PID-*`` in /dev/shm (or the temporary folder)."""
 WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-
-
-def import_ray():
-    try:
-        import ray
-    except ImportError:
-        raise MissingDependencyError("--ray needs Ray: pip install -e '.[ray]'") from None
-    return ray
 
 
 def worker_env() -> dict[str, str]:
@@ -241,43 +232,6 @@ class PoolReport:
     def line(self) -> str:
         return (f"ray: {self.actors} actors on {self.nodes} node(s)" + (f", {self.gpus} GPU(s)" if self.gpus else "")
                 + f"; {self.restarts} worker restart(s), {self.requeued} job(s) moved to another actor")
-
-
-def check_ray_address(address: str) -> None:
-    """Refuse a ``host:port`` (or ``ray://host:port``) nobody listens on at once: Ray itself would wait for
-    minutes before it gives up."""
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if not host or not port.isdigit():
-        return  # "auto", or a form Ray resolves itself
-    try:
-        socket.create_connection((host, int(port)), timeout=10).close()
-    except OSError as error:
-        raise ConfigError(f"--ray {address}: no Ray cluster answers there ({error}); start one with "
-                          "`ray start --head`, or give --ray no address for a local instance") from None
-
-
-@contextmanager
-def connect(address: str | None, num_cpus: int | None) -> Iterator[object]:
-    """The ray module, connected: to the instance this process already joined, else to ``address``
-    (``host:port``, ``auto``, ``ray://host:10001``), else (``None`` or ``"local"``) to a new local
-    instance of ``num_cpus`` CPUs, which is shut down on leaving."""
-    ray = import_ray()
-    if ray.is_initialized():
-        yield ray
-        return
-    local = address in (None, "", "local")
-    kwargs = {"num_cpus": num_cpus} if local else {}
-    if not local:
-        check_ray_address(address)
-    try:
-        ray.init(address="local" if local else address, include_dashboard=False if local else None,
-                 logging_level="WARNING", log_to_driver=True, **kwargs)
-    except (ConnectionError, ValueError, RuntimeError) as error:
-        raise ConfigError(f"--ray {address}: cannot connect to a Ray cluster there ({error})") from None
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
 
 
 class ActorPool:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from bila_sim.data.schema import (
 )
 from bila_sim.errors import BilaError
 from bila_sim.facts import ContactEvent, Outcome, Thing
+from bila_sim.files import replacing
 from bila_sim.language import Caption
 
 _STR = h5py.string_dtype("utf-8")
@@ -106,10 +106,9 @@ class EncodedEpisode:
 
 def write_shard(path: Path, episodes: list[EncodedEpisode], attrs: dict[str, object],
                 image_size: int) -> None:
-    """Write ``episodes`` to ``path`` atomically (temporary name, fsync, rename)."""
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    """Write ``episodes`` to ``path`` atomically (`bila_sim.files.replacing`)."""
     n = len(episodes)
-    try:
+    with replacing(path) as tmp:
         with h5py.File(tmp, "w", track_order=False) as f:
             for key, value in attrs.items():
                 f.attrs[key] = value
@@ -134,12 +133,6 @@ def write_shard(path: Path, episodes: list[EncodedEpisode], attrs: dict[str, obj
             for table, columns in TABLES.items():
                 _write_table(f.create_group(table, track_order=False), columns,
                              [e.tables[table] for e in episodes])
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _write_table(group: h5py.Group, columns: dict, per_episode: list[dict[str, list]]) -> None:

@@ -1,12 +1,18 @@
-"""Captions: one future-tense sentence, in English or Japanese, about what a placement will do.
+"""Captions: one future-tense sentence per caption language about what a placement will do.
 
 The captioning models see the scene before the robot acts and must say what
 will happen, so every reference caption is a prediction: English in the future
 tense ("will ..."), Japanese in non-past forms with varied endings. `describe`
-writes several references per episode from its `Outcome` list and the `Thing`s
-the head camera shows; they differ in wording but share the episode's content
+writes several references per episode and registered language
+(`bila_sim.language.registry`) from its `Outcome` list and the `Thing`s the
+head camera shows; they differ in wording but share the episode's content
 (attributes, where things are, how the target is placed), so that a model must
 ground its words in the image to match them.
+
+This module is the language-neutral half: what to say, in what order, and which
+instance each noun phrase picks out with which locator and attributes. The
+words are each language's own (its folder: ``en``, ``ja``): its lexicon, and
+its ``realise`` module that turns a planned `Sentence` into text.
 
 How a sentence is built
 -----------------------
@@ -18,16 +24,18 @@ How a sentence is built
    read depth first with roots and children in step order. An interaction and
    its object's change of state can share one verb ("knock over the cup") only
    when that cause is evidenced (`Outcome.evidenced`): the fused verb claims it.
-3. *How to say it* (`_english`, `_japanese`). A frame for the first clause
-   (plain, "When the robot lowers ...", passive), joiners for the rest. Sequence
-   words ("then", "after which", 〜てから, その後) only where the later clause's
-   step is after the earlier's; causal ones ("so", "causing", ので, ため,
-   その結果) only when the clause's outcome is evidenced and the previous clause
-   states its cause; otherwise a neutral "and" / te-form. Degree words ("hard",
-   "lightly", 強く, 軽く) only where the evidence impulse says so
-   (`HARD_IMPULSE`, `LIGHT_IMPULSE`). Hedges ("probably", たぶん) are free.
-   Objects are named with catalogue attributes (colour, material, size relative
-   to the scene's other objects) and locators from `bila_sim.language.relations`.
+3. *How to say it* (each language's ``realise.sentence``). A frame for the
+   first clause (plain, "When the robot lowers ...", passive), joiners for the
+   rest. Sequence words ("then", "after which", 〜てから, その後) only where the
+   later clause's step is after the earlier's (`Sentence.later`); causal ones
+   ("so", "causing", ので, ため, その結果) only when the clause's outcome is
+   evidenced and the previous clause states its cause (`Sentence.causal`);
+   otherwise a neutral "and" / te-form. Degree words ("hard", "lightly", 強く,
+   軽く) only where the evidence impulse says so (`Sentence.degree`:
+   `HARD_IMPULSE`, `LIGHT_IMPULSE`). Hedges ("probably", たぶん) are free.
+   Objects are named (`Refs`) with catalogue attributes (colour, material, size
+   relative to the scene's other objects) and locators from
+   `bila_sim.language.relations`.
 
 Facts
 -----
@@ -72,7 +80,7 @@ from functools import cache
 
 import numpy as np
 
-from bila_sim.errors import ConfigError, UnknownNameError
+from bila_sim.errors import UnknownNameError
 from bila_sim.facts import (
     FOREARM_ID,
     HAND_ID,
@@ -83,12 +91,10 @@ from bila_sim.facts import (
     is_collision,
     primary_interaction,
 )
-from bila_sim.language import relations, words
-from bila_sim.language.words import JaVerb
-from bila_sim.world.catalog import DESTINATIONS, OBJECTS, get_destination, get_object
+from bila_sim.language import relations
+from bila_sim.language.registry import Language, codes, get
+from bila_sim.world.catalog import DESTINATIONS, OBJECTS, ROOMS, get_destination, get_object
 
-LANGS = ("en", "ja")
-"""Caption languages, in the order `describe` writes them."""
 MAJOR = ("tips_over", "falls_off", "rolls", "knocks")
 """Consequences every collision caption states when they are the first to befall the two objects
 of the primary interaction (as an annotator tells what happens to them first); the rest are said
@@ -101,9 +107,6 @@ OPTIONAL_P = 0.03
 """Chance that a reference states a minor outcome (another hit, a push)."""
 FUSE_P = 0.75
 """Chance that an interaction and its object's (evidenced) change of state share one verb."""
-SECOND_P = {"en": 0.9, "ja": 0.5}
-"""Chance that a first mention states the next attribute in salience order too ("the red wooden bowl");
-less often in Japanese, where a stack of の-phrases (赤い木製のお椀) reads heavier."""
 MODIFIER_P = 0.15
 """Chance that a first mention of a unique-type obstacle says where it is (when something is clear)."""
 SALIENT_LOCATOR_P = 0.8
@@ -111,14 +114,10 @@ SALIENT_LOCATOR_P = 0.8
 DEGREE_P = 0.95
 """Chance that a clause with a clearly hard or light contact says so."""
 HEDGE_P = 0.06
-"""Chance of a hedge ("probably", たぶん)."""
-SHORT_ENDING_P = 0.85
-"""Chance that a Japanese sentence ends in one of the short endings (でしょう, はずです, ...)."""
+"""Chance of a hedge ("probably", たぶん), which each language's realiser draws last."""
 ZIPF_S = 1.5
-"""Zipf exponent of `_say`: 0 is uniform; at 1.5 the first of 40 wordings is said
+"""Zipf exponent of `say`: 0 is uniform; at 1.5 the first of 40 wordings is said
 about 40 % of the time, the last a few times in ten thousand."""
-TAIL_P = 0.08
-"""Chance that a plain English sentence about the target says how it is placed ("as the robot lowers it")."""
 HARD_IMPULSE = 0.8
 """Evidence impulse (N s) at or above which a contact is said to be hard (about the top quarter of
 the evidenced contacts in generated episodes; the median is about 0.4)."""
@@ -128,14 +127,16 @@ MAX_DRAWS = 200
 """Draws per reference when it must differ from the earlier ones."""
 EXTRA_DRAWS = 20
 """Draws spent looking for a new text beyond the guaranteed three."""
+FIXED_CONSEQUENCE = "tips_over"
+"""The consequence `template_caption` says unless told another."""
+ORDINALS = ("first", "second", "third", "fourth", "fifth")
+"""Order codes of the instances of a duplicated type that nothing spatial tells apart, by mention."""
 
 _LOCATOR_ORDER = ("edge", "upper", "lower", "left", "right", "near", "far", "next_to", "left_of", "right_of",
                   "behind", "front")
 """Locator codes, most noticeable first."""
-_ENTRIES = {e.name: e for e in (*OBJECTS, *DESTINATIONS)}
-_EN_SPECIAL = {"rubiks_cube": "Rubik's cube", "tv_remote": "TV remote",
-               "two_board_shelf": "two-tier shelf", "hand": "robot's hand", "forearm": "robot's arm"}
-_JA_AGENT = {"hand": "ロボットの手", "forearm": "ロボットの腕"}
+_NAMED = {e.name for e in (*OBJECTS, *DESTINATIONS, *ROOMS)} | {"hand", "forearm"}
+"""Everything a language has a display name for."""
 _AGENT_NAMES = {HAND_ID: "hand", FOREARM_ID: "forearm"}
 
 
@@ -151,22 +152,25 @@ class Caption:
 
 
 def display_name(name: str, lang: str) -> str:
-    """How a caption names a catalogue entry (object, destination, ``"hand"``, ``"forearm"``)."""
-    if lang not in LANGS:
-        raise ConfigError(f"unknown caption language {lang!r}; use one of {', '.join(LANGS)}")
-    if name not in _ENTRIES and name not in _JA_AGENT:
-        raise UnknownNameError("object or destination", name, [*_ENTRIES, *_JA_AGENT])
-    if lang == "en":
-        return _EN_SPECIAL.get(name, name.replace("_", " "))
-    return _JA_AGENT.get(name) or _ENTRIES[name].name_ja
+    """How language ``lang`` names a catalogue entry (object, destination, room, ``"hand"``, ``"forearm"``)."""
+    language = get(lang)
+    if name not in _NAMED:
+        raise UnknownNameError("object or destination", name, _NAMED)
+    return language.display_name(name)
 
 
-def plural(x: str) -> str:
-    """English plural of a display name (the last word)."""
-    return x + ("es" if x.endswith(("s", "x", "ch", "sh")) else "s")
+def template_caption(lang: str, target: str, obstacle: str, consequence: str = FIXED_CONSEQUENCE,
+                     whose: str = "target") -> str:
+    """The data card's fixed template caption in ``lang``: ``consequence`` befalls the target or, with
+    ``whose="obstacle"``, the obstacle; filled with display names and the language's phrase for
+    ``consequence``. What the template and blind baselines say, so a plain lexicon lookup."""
+    templates = get(lang).templates
+    template = {"target": templates.target, "obstacle": templates.obstacle}[whose]
+    return template.format(target=display_name(target, lang), obstacle=display_name(obstacle, lang),
+                           consequence=templates.consequences[consequence])
 
 
-def _pick(rng: np.random.Generator, options: Sequence):
+def pick(rng: np.random.Generator, options: Sequence):
     """One option, drawn uniformly from ``rng`` (the only source of randomness here)."""
     return options[int(rng.integers(len(options)))]
 
@@ -177,28 +181,11 @@ def _zipf(n: int) -> np.ndarray:
     return np.cumsum(weights / weights.sum())
 
 
-def _say(rng: np.random.Generator, options: Sequence):
+def say(rng: np.random.Generator, options: Sequence):
     """One wording from a lexicon list, the earlier ones more often (Zipf, `ZIPF_S`): people
     share a few common phrasings and use the rest now and then, so that references agree on
     common words and still use the whole lexicon."""
     return options[min(int(np.searchsorted(_zipf(len(options)), rng.random(), side="right")), len(options) - 1)]
-
-
-_GODAN = {"る": ("り", "って"), "う": ("い", "って"), "つ": ("ち", "って"), "く": ("き", "いて"),
-          "す": ("し", "して"), "む": ("み", "んで"), "ぶ": ("び", "んで"), "ぬ": ("に", "んで"),
-          "ぐ": ("ぎ", "いで")}
-
-
-def conjugate(verb: str, cls: str) -> tuple[str, str]:
-    """(連用形, て形) of a verb, enough for the joiners and the ます ending."""
-    if cls == "s":
-        return verb[:-2] + "し", verb[:-2] + "して"
-    if cls == "i":
-        return verb[:-1], verb[:-1] + "て"
-    if verb.endswith("いく"):  # 行く is the one irregular godan verb: 行って
-        return verb[:-1] + "き", verb[:-1] + "って"
-    renyou, te = _GODAN[verb[-1]]
-    return verb[:-1] + renyou, verb[:-1] + te
 
 
 def locator_fact(name: str, code: str) -> str:
@@ -216,18 +203,20 @@ def locator_fact(name: str, code: str) -> str:
 # ---- naming instances -------------------------------------------------------------------------
 
 
-class _Refs:
+class Refs:
     """Names the instances of one sentence and collects the facts the names state.
 
     The first mention of an obstacle decides its locator (for a duplicated type
     one that picks it out, else an order word; for a unique type maybe a true
     modifier) and its attributes; later mentions repeat the locator or say
-    "that apple", never a bare definite article for a duplicated type.
+    "that apple", never a bare definite article for a duplicated type. What an
+    obstacle's phrase looks like is the language's (`Language.obstacle`).
     """
 
-    def __init__(self, things: Sequence[Thing], lang: str, destination: str, rng: np.random.Generator) -> None:
+    def __init__(self, things: Sequence[Thing], language: Language, destination: str,
+                 rng: np.random.Generator) -> None:
         self.things = {t.id: t for t in things}
-        self.lang, self.rng, self.destination = lang, rng, destination
+        self.language, self.rng, self.destination = language, rng, destination
         self.boards = len(get_destination(destination).boards)
         self.counts = Counter(t.name for t in things if t.id != TARGET_ID)
         self.codes: dict[int, str | None] = {}
@@ -244,21 +233,20 @@ class _Refs:
 
     def __call__(self, i: int, forms: Sequence[str] | None = None) -> str:
         """A noun phrase for instance ``i``; ``forms`` overrides the target's first-mention frames."""
-        en = self.lang == "en"
+        lexicon = self.language.lexicon
         if i in _AGENT_NAMES:
-            return _say(self.rng, (words.EN_AGENT if en else words.JA_AGENT)[_AGENT_NAMES[i]])
+            return say(self.rng, lexicon.AGENT[_AGENT_NAMES[i]])
         name = self.things[i].name
-        x = display_name(name, self.lang)
+        x = self.language.display_name(name)
         again = i in self.codes
         if not again:
             self.codes[i] = None if i == TARGET_ID else self._choose_code(i)
         first = self._attributes(i, x) if not again else x
         if i == TARGET_ID:
             if again:
-                return _pick(self.rng, ("the {x}",) if en else ("{x}", "その{x}")).format(x=x)
-            options = forms if forms is not None else (words.EN_TARGET if en else words.JA_TARGET)
-            return _say(self.rng, options).format(x=first)
-        phrase = self._obstacle(i, name, x, first, again)
+                return pick(self.rng, lexicon.TARGET_AGAIN).format(x=x)
+            return say(self.rng, forms if forms is not None else lexicon.TARGET).format(x=first)
+        phrase = self.language.obstacle(self, i, x, first, again)
         self.last[name] = i
         return phrase
 
@@ -272,7 +260,7 @@ class _Refs:
             used = [j for j in self.codes if j != i and self.things[j].name == t.name]
             if self.counts[t.name] == 2:
                 return "other" if used else "first"
-            return words.ORDINALS[len(used)]
+            return ORDINALS[len(used)]
         found = relations.modifiers(t, things, self.boards)
         salient = [c for c in found if c in ("edge", "upper", "lower")]
         if salient:  # what stands out is said by everyone
@@ -285,7 +273,7 @@ class _Refs:
         """Mostly the code a person notices first (the edge, the board, then left / right, ...)."""
         if self.rng.random() < SALIENT_LOCATOR_P:
             return min(codes, key=lambda c: _LOCATOR_ORDER.index(c.split(":")[0]))
-        return _pick(self.rng, codes)
+        return pick(self.rng, codes)
 
     def _attributes(self, i: int, x: str) -> str:
         """``x`` with the attributes this mention states (facts recorded).
@@ -293,53 +281,29 @@ class _Refs:
         Salience decides what is said, as every annotator mentions what stands
         out: the colour if the catalogue has one, else the material, else the
         size against the scene; it is said on every first mention, the next one
-        in that order mostly too (`SECOND_P`). The references of one episode thus
-        share them, and a caption that does not look at the objects misses them.
+        in that order mostly too (the lexicon's ``SECOND_ATTRIBUTE_P``). The
+        references of one episode thus share them, and a caption that does not
+        look at the objects misses them.
         """
         kind = get_object(self.things[i].name)
         size = relations.size_word(self.things[i], list(self.things.values()))
-        en, said = self.lang == "en", self.canon(i)
-        colours = words.EN_COLOUR if en else words.JA_COLOUR
+        lexicon, said = self.language.lexicon, self.canon(i)
         found: list[tuple[str, str, str]] = []
-        if kind.colour in colours:
-            found.append(("colour", kind.colour, colours[kind.colour]))
+        if kind.colour in lexicon.COLOUR:
+            found.append(("colour", kind.colour, lexicon.COLOUR[kind.colour]))
         if kind.material:
-            found.append(("material", kind.material, (words.EN_MATERIAL if en else words.JA_MATERIAL)[kind.material]))
+            found.append(("material", kind.material, lexicon.MATERIAL[kind.material]))
         if size is not None:
-            found.append(("size", size, _pick(self.rng, (words.EN_SIZE if en else words.JA_SIZE)[size])))
+            found.append(("size", size, pick(self.rng, lexicon.SIZE[size])))
         chosen = found[:1]
-        if len(found) > 1 and self.rng.random() < SECOND_P[self.lang]:
+        if len(found) > 1 and self.rng.random() < lexicon.SECOND_ATTRIBUTE_P:
             chosen.append(found[1])
         order = ("size", "colour", "material")  # English adjective order; Japanese reads well in it too
         parts = []
         for fact, value, word in sorted(chosen, key=lambda f: order.index(f[0])):
             parts.append(word)
             self.facts.add(f"{fact}({said},{value})")
-        return (" " if en else "").join([*parts, x])
-
-    def _obstacle(self, i: int, name: str, x: str, first: str, again: bool) -> str:
-        en, code = self.lang == "en", self.codes[i]
-        if again and self.last.get(name) == i and self.rng.random() < 0.5:
-            return ("that {x}" if en else "その{x}").format(x=x)
-        if again and self.counts[name] == 1:  # its locator only added detail: said once is enough
-            return ("the " + x) if en else x
-        if code is None:
-            return ("the " + first) if en else first
-        if code in words.EN_ORDINAL:
-            self.facts.add(locator_fact(name, code))
-            if not again and code == "first" and self.counts[name] == 2:
-                form = words.EN_FIRST_OF_TWO if en else words.JA_FIRST_OF_TWO
-            else:
-                form = (words.EN_ORDINAL if en else words.JA_ORDINAL)[code][1 if again else 0]
-            return form.format(x=first, xs=plural(first))
-        self.facts.add(locator_fact(name, code))
-        rel, _, other = code.partition(":")
-        if en and rel in words.EN_TWO and self.counts[name] == 2 and self.rng.random() < 0.4:
-            return words.EN_TWO[rel].format(xs=plural(first))
-        table = words.EN_LOCATOR if en else words.JA_LOCATOR
-        phrase = _say(self.rng, table[rel]).format(b=display_name(other, self.lang) if other else "",
-                                                     d=display_name(self.destination, self.lang))
-        return f"the {first}{phrase}" if en else phrase + first
+        return lexicon.ATTRIBUTE_SEPARATOR.join([*parts, x])
 
 
 # ---- what to say, in what order ---------------------------------------------------------------
@@ -426,26 +390,35 @@ def interaction_strength(outcomes: list[Outcome], i: int) -> str | None:
 
 
 @dataclass
-class _Ctx:
-    """What the realisers of one sentence share."""
+class Sentence:
+    """The plan of one sentence and what a language's realiser shares while writing it: the
+    clauses in telling order, the namer of instances, the facts said so far, and the checks that
+    keep sequence, causal and degree words true."""
 
     outcomes: list[Outcome]
     clauses: list[Clause]
-    refs: _Refs
+    refs: Refs
     dest: str
     board: int
     rng: np.random.Generator
+    untouched: list[int]
+    """The obstacles, which a safe sentence may say the target leaves untouched."""
     facts: set[str] = field(default_factory=set)
     then_said: bool = False
     """Whether a sequence word is said already (one "then" a sentence reads better than several)."""
     and_said: bool = False
     """Whether a clause was joined to its subject's previous one by a bare "and" already."""
 
+    @property
+    def collision(self) -> bool:
+        """Whether the episode is a collision one (else the sentence is a safe placement's)."""
+        return is_collision(self.outcomes)
+
     def pick(self, options: Sequence):
-        return _pick(self.rng, options)
+        return pick(self.rng, options)
 
     def say(self, options: Sequence):
-        return _say(self.rng, options)
+        return say(self.rng, options)
 
     def outcome(self, k: int) -> Outcome:
         return self.outcomes[self.clauses[k][0]]
@@ -482,16 +455,17 @@ class _Ctx:
         o = self.outcome(k)
         self.facts.add(f"{strength}({self.refs.canon(o.subject)},{self.refs.canon(o.object)})")
 
-    def place(self, lang: str) -> str:
+    def place(self) -> str:
         """The destination as a place ({p}), with its board on a shelf (fact recorded)."""
         dest = get_destination(self.dest)
-        name = display_name(self.dest, lang)
+        language = self.refs.language
+        name = language.display_name(self.dest)
         target = self.refs.canon(TARGET_ID)
         if len(dest.boards) > 1 and self.rng.random() < 0.7:
             code = "upper" if self.board == len(dest.boards) - 1 else "lower"
             self.facts.add(f"place({target},{self.dest}:{code})")
-            board = self.pick((words.EN_BOARD if lang == "en" else words.JA_BOARD)[code])
-            return self.pick(words.EN_PLACE_BOARD if lang == "en" else words.JA_PLACE_BOARD).format(b=board, d=name)
+            board = self.pick(language.lexicon.BOARD[code])
+            return self.pick(language.lexicon.PLACE_BOARD).format(b=board, d=name)
         self.facts.add(f"place({target},{self.dest})")
         return name
 
@@ -512,264 +486,21 @@ def outcome_fact(o: Outcome, canon: Callable[[int], str]) -> str:
     return f"{o.kind}({canon(o.subject)},{canon(o.object)})"
 
 
-# ---- English ----------------------------------------------------------------------------------
-
-
-def _en_vp(c: _Ctx, k: int, obj: str | None = None) -> str:
-    """The bare verb phrase of clause ``k`` with its degree; ``obj`` replaces the object's phrase."""
-    i, fused = c.clauses[k]
-    o = c.outcomes[i]
-    d = display_name(c.dest, "en")
-    if o.kind in STATES:
-        return c.say(EN_STATE_FORMS(o)).format(d=d)
-    strength = c.degree(k)
-    obj = obj or c.refs(o.object)  # named before the degree fact, which uses its name
-    if fused >= 0:
-        template = c.say(words.EN_FUSED[c.outcomes[fused].kind])
-    elif o.kind == "lands_on":
-        template = c.say(words.EN_LAND)
-    elif strength is not None and c.rng.random() < 0.5:  # a verb that says the degree itself
-        c.degree_fact(k, strength)
-        template = c.say(words.EN_HIT_HARD if strength == "hard" else words.EN_HIT_LIGHT)
-        return template.format(o=obj, d=d)
-    else:
-        template = c.say(words.EN_HIT)
-    vp = template.format(o=obj, d=d)
-    if strength is not None:
-        c.degree_fact(k, strength)
-        pre, post = ((words.EN_HARD_PRE, words.EN_HARD_POST) if strength == "hard"
-                     else (words.EN_LIGHT_PRE, words.EN_LIGHT_POST))
-        vp = f"{c.say(pre)} {vp}" if c.rng.random() < 0.5 else vp + c.say(post)
-    return vp
-
-
-def EN_STATE_FORMS(o: Outcome) -> tuple[str, ...]:  # noqa: N802 - a table lookup read like the other tables
-    """English verb phrases for a change of state; the agentless passives only when evidenced."""
-    return words.EN_STATE[o.kind] + (words.EN_STATE_CAUSED[o.kind] if o.evidenced else ())
-
-
-def _en_head(c: _Ctx) -> tuple[str, int, int, bool]:
-    """The first clause in a random frame: (text, grammatical subject, last object, whether a
-    "which" / object pronoun may follow)."""
-    o = c.outcome(0)
-    i, fused = c.clauses[0]
-    frames = ["plain"] * 9 + ["when"] + (["passive"] if o.kind == "hit" else [])
-    frame = c.pick(frames)
-    approach = get_destination(c.dest).approach
-    if frame == "passive":
-        head = c.refs(o.object)
-        forms = words.EN_FUSED_PASSIVE[c.outcomes[fused].kind] if fused >= 0 else words.EN_PASSIVE_HIT
-        text = f"{head} will " + c.say(forms).format(a=c.refs(o.subject), d=display_name(c.dest, "en"))
-        c.state(0)
-        return text, o.object, -1, False
-    if frame == "when":
-        opening = c.say(words.EN_WHEN[approach]).format(t=c.refs(TARGET_ID, words.EN_TARGET_OBJ), p=c.place("en"))
-        who = "it" if o.subject == TARGET_ID else c.refs(o.subject)
-        text = f"{opening}, {who} will {_en_vp(c, 0)}"
-        c.state(0)
-        return text, o.subject, o.object, True
-    text = f"{c.refs(o.subject)} will {_en_vp(c, 0)}"
-    c.state(0)
-    if o.subject == TARGET_ID and c.rng.random() < TAIL_P:
-        text += c.say(words.EN_TAIL[approach]).format(p=c.place("en"))
-        return text, o.subject, o.object, False
-    return text, o.subject, o.object, True
-
-
-def _en_join(c: _Ctx, k: int, subject: int, last: int, which_ok: bool) -> tuple[str, bool]:
-    """Clause ``k`` joined to the sentence so far; returns the text and whether "which" may follow."""
-    o = c.outcome(k)
-    later, causal = c.later(k) and not c.then_said, c.causal(k)
-    # "X will knock Y over and fall" leaves open who falls: a change of state after a
-    # fused clause (whose object changed state) is said of its subject by name.
-    # One bare " and " a sentence: "X will hit Y and fall and hit Z" reads as a list.
-    if o.subject == subject and not c.and_said and not (o.kind in STATES and c.clauses[k - 1][1] >= 0):
-        c.and_said = True
-        pronoun = "it" if which_ok and o.object >= 0 and o.object == last else None
-        joiner = c.pick((" and ", " and then ") if later else (" and ",))
-        c.then_said |= joiner == " and then "
-        vp = _en_vp(c, k, obj=pronoun)
-        c.state(k)
-        return joiner + vp, which_ok
-    options = list(words.EN_NEUTRAL_JOINERS) + (list(words.EN_SEQUENCE_JOINERS) if later else [])
-    if o.subject == last and which_ok:
-        options += [", which will {vp}"] + ([", which will then {vp}"] if later else [])
-    if causal:
-        options += words.EN_CAUSAL_JOINERS
-        if o.subject == last and which_ok:
-            options += [", causing it to {vp}"]
-    template = c.pick(options)
-    c.then_said |= template in words.EN_SEQUENCE_JOINERS or template == ", which will then {vp}"
-    np_ = c.refs(o.subject) if "{np}" in template else ""
-    text = template.format(np=np_, vp=_en_vp(c, k))
-    c.state(k)
-    return text, True
-
-
-def _english(c: _Ctx) -> str:
-    text, subject, last, which_ok = _en_head(c)
-    for k in range(1, len(c.clauses)):
-        joined, which_ok = _en_join(c, k, subject, last, which_ok)
-        text += joined
-        subject, last = c.outcome(k).subject, c.outcome(k).object
-    return text
-
-
-def _en_safe(c: _Ctx, untouched: list[int]) -> str:
-    """No contact; maybe an obstacle left untouched; then what becomes of the target itself."""
-    approach = get_destination(c.dest).approach
-    template = c.say(words.EN_SAFE[approach])
-    # "{t} will be placed ..." with "the bottle being placed" would say it twice: plain forms there.
-    forms = words.EN_TARGET_OBJ if "{r}" in template or "{t} will be" in template else words.EN_TARGET
-    t = c.refs(TARGET_ID, forms)
-    text = template.format(t=t, r=t, p=c.place("en"))
-    c.facts.add(f"safe({c.refs.canon(TARGET_ID)})")
-    if untouched and c.rng.random() < 0.5:
-        j = c.pick(untouched)
-        text += "," + c.say(words.EN_CLEAR).format(o=c.refs(j))
-        c.facts.add(f"clear({c.refs.canon(TARGET_ID)},{c.refs.canon(j)})")
-    for k in range(len(c.clauses)):
-        s = (c.refs(TARGET_ID) if "{r}" in template else "it") if k == 0 else ""
-        vp = _en_vp(c, k)
-        text += c.say(words.EN_SAFE_THEN).format(s=s, vp=vp) if k == 0 else f" and {vp}"
-        c.state(k)
-    return text
-
-
-# ---- Japanese ---------------------------------------------------------------------------------
-
-
-def _ja_pred(c: _Ctx, k: int) -> tuple[str, str, str]:
-    """(complement with the object named and the degree, verb, class) of clause ``k``."""
-    i, fused = c.clauses[k]
-    o = c.outcomes[i]
-    d = display_name(c.dest, "ja")
-    if o.kind in STATES:
-        forms: tuple[JaVerb, ...] = words.JA_STATE[o.kind] + (words.JA_STATE_CAUSED[o.kind] if o.evidenced else ())
-        comp, verb, cls = c.say(forms)
-        return comp.format(d=d), verb, cls
-    strength = c.degree(k)
-    obj = c.refs(o.object)  # named before the degree fact, which uses its name
-    adverb = ""
-    if fused >= 0:
-        forms = words.JA_FUSED[c.outcomes[fused].kind]
-    elif o.kind == "lands_on":
-        forms = words.JA_LAND
-    elif strength is not None and c.rng.random() < 0.5:
-        forms = words.JA_HIT_HARD if strength == "hard" else words.JA_HIT_LIGHT
-    else:
-        forms = words.JA_HIT
-        if strength is not None:
-            adverb = c.say(words.JA_HARD if strength == "hard" else words.JA_LIGHT)
-    if fused >= 0 and strength is not None:
-        adverb = c.say(words.JA_HARD if strength == "hard" else words.JA_LIGHT)
-    if strength is not None:
-        c.degree_fact(k, strength)
-    comp, verb, cls = c.say(forms)
-    return comp.format(o=obj, d=d) + adverb, verb, cls
-
-
-def _ja_link(c: _Ctx, k: int, verb: str, cls: str) -> str:
-    """The previous verb in a connective form leading into clause ``k``."""
-    renyou, te = conjugate(verb, cls)
-    options = list(words.JA_NEUTRAL_LINKS)
-    if c.later(k):
-        options += words.JA_SEQUENCE_LINKS
-    if c.causal(k):
-        options += words.JA_CAUSAL_LINKS
-    return c.pick(options).format(te=te, r=renyou, v=verb)
-
-
-def _ja_end(c: _Ctx, verb: str, cls: str) -> str:
-    endings = words.JA_SHORT_ENDINGS if c.rng.random() < SHORT_ENDING_P else words.JA_LONG_ENDINGS
-    return c.say(endings).format(p=verb, m=conjugate(verb, cls)[0] + "ます")
-
-
-def _japanese(c: _Ctx) -> str:
-    o = c.outcome(0)
-    frame = c.pick(("plain",) * 9 + ("when",))
-    approach = get_destination(c.dest).approach
-    if frame == "when":
-        text = c.say(words.JA_WHEN[approach]).format(t=c.refs(TARGET_ID, words.JA_TARGET_OBJ), p=c.place("ja"))
-        text += "、"
-        who = "" if o.subject == TARGET_ID and c.rng.random() < 0.5 else c.refs(o.subject) + "が"
-        topic = -1
-    else:
-        particle = c.pick(("が", "は"))
-        who = c.refs(o.subject) + particle
-        topic = o.subject if particle == "は" else -1
-    comp, verb, cls = _ja_pred(c, 0)
-    c.state(0)
-    text = (text if frame == "when" else "") + who + comp
-    subject = o.subject
-    for k in range(1, len(c.clauses)):
-        ok = c.outcome(k)
-        text += _ja_link(c, k, verb, cls)
-        # A subject left unsaid is read as the previous one; a は-topic stays the topic.
-        # After a fused clause (its object fell too), a new clause about the subject names it
-        # again ("AがBを倒し、Aが転がり"): dropped, it could be read as either.
-        drop = ok.subject == subject and (topic < 0 or topic == subject) and c.clauses[k - 1][1] < 0
-        who = "" if drop else c.refs(ok.subject) + "が"
-        comp, verb, cls = _ja_pred(c, k)
-        c.state(k)
-        text += who + comp
-        subject = ok.subject
-    return text + _ja_end(c, verb, cls)
-
-
-def _ja_safe(c: _Ctx, untouched: list[int]) -> str:
-    """No contact; maybe an obstacle left untouched; then what becomes of the target itself."""
-    approach = get_destination(c.dest).approach
-    target = c.refs.canon(TARGET_ID)
-    if untouched and c.rng.random() < 0.5:
-        opening, (comp, verb, cls) = c.say(words.JA_CLEAR)
-        j = c.pick(untouched)
-        t = c.refs(TARGET_ID, words.JA_TARGET if opening.startswith("{t}") else words.JA_TARGET_OBJ)
-        text = opening.format(t=t, o=c.refs(j))
-        c.facts.add(f"clear({target},{c.refs.canon(j)})")
-    else:
-        opening, (comp, verb, cls) = c.say(words.JA_SAFE[approach])
-        t = c.refs(TARGET_ID, words.JA_TARGET if opening.startswith("{t}") else words.JA_TARGET_OBJ)
-        text = opening.format(t=t)
-    c.facts.add(f"safe({target})")
-    text += comp.format(p=c.place("ja"))
-    if c.clauses:
-        renyou, te = conjugate(verb, cls)
-        text += verb + "が、" if c.rng.random() < 0.3 else c.pick((te + "、", renyou + "、その後、"))
-        verb = ""
-        text += c.refs(TARGET_ID) + "は"
-        for k in range(len(c.clauses)):
-            if k:
-                text += conjugate(verb, cls)[1] + "、"
-            comp, verb, cls = _ja_pred(c, k)
-            c.state(k)
-            text += comp
-    return text + _ja_end(c, verb, cls)
-
 
 # ---- the public entry points ------------------------------------------------------------------
 
 
-def _caption(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int, lang: str,
+def _caption(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int, language: Language,
              rng: np.random.Generator) -> Caption:
-    """One reference: choose what to state, order it, realise it in ``lang``."""
+    """One reference: choose what to state, order it, realise it in ``language``."""
     chosen = _choose(outcomes, rng)
     clauses = _clauses(outcomes, chosen, rng)
-    refs = _Refs(things, lang, destination, rng)
-    c = _Ctx(outcomes, clauses, refs, destination, board, rng)
+    refs = Refs(things, language, destination, rng)
     untouched = [t.id for t in things if t.id != TARGET_ID]
-    if lang == "en":
-        body = _english(c) if is_collision(outcomes) else _en_safe(c, untouched)
-        if rng.random() < HEDGE_P:
-            body = c.say(words.EN_HEDGE) + body[0].lower() + body[1:]
-        text = body[0].upper() + body[1:] + "."
-    else:
-        body = _japanese(c) if is_collision(outcomes) else _ja_safe(c, untouched)
-        if rng.random() < HEDGE_P:
-            body = c.say(words.JA_HEDGE) + body
-        text = body + "。"
+    s = Sentence(outcomes, clauses, refs, destination, board, rng, untouched)
+    text = language.sentence(s)
     stated = sorted({i for clause in clauses for i in clause if i >= 0})
-    return Caption(lang, text, tuple(stated), tuple(sorted(c.facts | refs.facts)))
+    return Caption(language.code, text, tuple(stated), tuple(sorted(s.facts | refs.facts)))
 
 
 def _references(make: Callable[[], Caption], n_refs: int) -> list[Caption]:
@@ -790,12 +521,12 @@ def _references(make: Callable[[], Caption], n_refs: int) -> list[Caption]:
 
 def describe(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int,
              rng: np.random.Generator, n_refs: int = 5) -> list[Caption]:
-    """``n_refs`` English references, then ``n_refs`` Japanese ones, for one episode.
+    """``n_refs`` references in each registered language, in registration order (`codes`), for one episode.
 
     ``things`` are the target and every obstacle as the head camera sees them
     (`bila_sim.world.view.scene_things`): names, attributes and locators come
     from them. ``board`` is the destination board the target is placed on.
     """
-    return [caption for lang in LANGS
+    return [caption for language in map(get, codes())
             for caption in _references(
-                lambda lang=lang: _caption(outcomes, things, destination, board, lang, rng), n_refs)]
+                lambda language=language: _caption(outcomes, things, destination, board, language, rng), n_refs)]

@@ -1,68 +1,15 @@
-"""The one English and the one Japanese tokenizer: vocabularies, metrics and the data card use these.
+"""Tokens of a caption in any registered language: vocabularies, metrics and the data card count these.
 
-English: lower-cased runs of letters, an apostrophe allowed inside a word
-("rubik's" is one token); punctuation and digits are not words.
-Japanese has no spaces: SudachiPy in split mode C with its core dictionary
-(both ship with ``pip install -e '.[ja]'``; mode C keeps compound nouns such
-as ペットボトル whole, as a reader would count them), punctuation and
-whitespace (parts of speech 補助記号 and 空白) dropped. The tokenizer is
-loaded on first Japanese use, so English-only work never needs SudachiPy.
+Each language brings its one tokenizer (`bila_sim.language.registry.Language.tokens`):
+English its word pattern (`bila_sim.language.en.tokens`), Japanese SudachiPy
+(`bila_sim.language.ja.tokens`), loaded on first Japanese use.
 """
 
 from __future__ import annotations
 
-import re
-from collections.abc import Callable
-from functools import cache
-from importlib import metadata
-
-from bila_sim.errors import ConfigError, MissingDependencyError
-from bila_sim.language.grammar import LANGS
-
-_EN_WORD = re.compile(r"[a-z]+(?:'[a-z]+)?")
-_JA_SKIP_POS = ("補助記号", "空白")
-"""Sudachi parts of speech that are not words (punctuation, spaces)."""
-
-
-def english_tokens(text: str) -> list[str]:
-    """Lower-cased words, apostrophes kept inside ("rubik's"); punctuation dropped."""
-    return _EN_WORD.findall(text.lower())
-
-
-def japanese_tokens(text: str) -> list[str]:
-    """SudachiPy split mode C tokens with the core dictionary, punctuation dropped."""
-    return _sudachi()(text)
+from bila_sim.language.registry import get
 
 
 def tokenize(text: str, lang: str) -> list[str]:
-    """The tokens of ``text`` in caption language ``lang`` ("en" or "ja")."""
-    if lang == "en":
-        return english_tokens(text)
-    if lang == "ja":
-        return japanese_tokens(text)
-    raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(LANGS)}")
-
-
-def japanese_tokenizer_name() -> str:
-    """What `japanese_tokens` is, with the versions that decide its tokens (for data cards)."""
-    _sudachi()
-    return (f"SudachiPy split mode C, core dictionary (sudachipy {metadata.version('sudachipy')}, "
-            f"sudachidict-core {metadata.version('sudachidict-core')}); punctuation dropped")
-
-
-@cache
-def _sudachi() -> Callable[[str], list[str]]:
-    try:
-        from sudachipy import Dictionary, SplitMode
-        from sudachipy.errors import SudachiError
-    except ImportError:
-        raise MissingDependencyError("Japanese needs SudachiPy: pip install -e '.[ja]'") from None
-    try:
-        tokenizer = Dictionary(dict="core").tokenizer(mode=SplitMode.C)
-    except (ImportError, SudachiError):
-        raise MissingDependencyError("Japanese needs the SudachiPy core dictionary: pip install -e '.[ja]'") from None
-
-    def split(text: str) -> list[str]:
-        return [m.surface() for m in tokenizer.tokenize(text) if m.part_of_speech()[0] not in _JA_SKIP_POS]
-
-    return split
+    """The tokens of ``text`` in caption language ``lang`` (a registered code)."""
+    return get(lang).tokens(text)

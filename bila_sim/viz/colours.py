@@ -1,9 +1,15 @@
-"""Colours: depth and instance labels as RGB images a person can read."""
+"""Colours: depth and instance labels as RGB images a person can read, and the colour of each outcome kind."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+
+OUTCOME_COLOURS = {"hit": "#ffd6a5", "lands_on": "#fdffb6", "knocks": "#ffc6ff", "tips_over": "#ffadad",
+                   "falls_off": "#bdb2ff", "rolls": "#a0c4ff", "pushed": "#caffbf", "safe": "#d0f4de"}
+"""The one colour of each outcome kind (`bila_sim.facts.OUTCOME_KINDS`, in that order) and of "safe":
+the browse site highlights a phrase that states the kind with it and lists the kinds in this order
+(its style sheet's ``--KIND`` variables and ``.k-KIND`` classes are written from this table)."""
 
 
 def colorize_depth(depth: np.ndarray, near: float | None = None, far: float | None = None) -> np.ndarray:

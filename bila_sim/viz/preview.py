@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import importlib.util
 from pathlib import Path
 
 import cv2
@@ -11,6 +10,7 @@ import numpy as np
 
 from bila_sim.errors import BilaError
 from bila_sim.viz.colours import colorize_depth, colorize_segmentation
+from bila_sim.viz.fonts import japanese_font_file
 from bila_sim.world import catalog
 from bila_sim.world.scene import SceneOptions, sample_scene
 
@@ -59,10 +59,9 @@ def _ascii_width(text: str) -> int:
 @functools.cache
 def _cjk_font():
     """IPAexGothic as a PIL font, or None when japanize-matplotlib (or Pillow) is not installed."""
-    spec = importlib.util.find_spec("japanize_matplotlib")
-    if spec is None or spec.origin is None:
+    path = japanese_font_file()
+    if path is None:
         return None
-    path = Path(spec.origin).parent / "fonts" / "ipaexg.ttf"
     try:
         from PIL import ImageFont
 

@@ -13,6 +13,10 @@ Conventions shared by every entry:
   from ``shape``) need rolling friction (``condim=6``) or they never come to rest;
 * ``shape``, ``colour`` and ``material`` are what captions may say about an object:
   the simulator's outcome rules read ``shape``, the grammar the other two.
+
+Names are identifiers, not words: how a caption language names an entry (its
+display name) is that language's lexicon's business (`bila_sim.language.display_name`),
+so that the world knows no language and a new one adds no field here.
 """
 
 from __future__ import annotations
@@ -38,7 +42,6 @@ class ObjectType:
     """A movable everyday object: an obstacle on the destination or a target in the hand."""
 
     name: str
-    name_ja: str
     role: Role
     size: tuple[float, float, float]
     mass: float
@@ -73,7 +76,6 @@ class DestinationType:
     """
 
     name: str
-    name_ja: str
     size: tuple[float, float, float]
     workspace: tuple[float, float]
     boards: tuple[float, ...]
@@ -87,7 +89,6 @@ class RoomType:
     """A room layout: floor, walls, light and background furniture."""
 
     name: str
-    name_ja: str
     size: tuple[float, float]
     height: float
     floor: RGBA
@@ -105,169 +106,169 @@ def _c(r: int, g: int, b: int, a: float = 1.0) -> RGBA:
 
 OBJECTS: tuple[ObjectType, ...] = (
     # ---- 25 obstacles ------------------------------------------------------
-    ObjectType("apple", "りんご", "obstacle", (0.08, 0.08, 0.08), 0.18, 0.6, "hull",
+    ObjectType("apple", "obstacle", (0.08, 0.08, 0.08), 0.18, 0.6, "hull",
                {"body": _c(200, 30, 35), "stem": _c(90, 60, 30), "leaf": _c(60, 140, 50)},
                shape="sphere", colour="red", material=""),
-    ObjectType("ketchup_container", "ケチャップの容器", "obstacle", (0.07, 0.05, 0.19), 0.30, 0.6,
+    ObjectType("ketchup_container", "obstacle", (0.07, 0.05, 0.19), 0.30, 0.6,
                "hull", {"body": _c(205, 25, 20), "cap": _c(245, 245, 240), "label": _c(250, 220, 60)},
                shape="box", colour="red", material="plastic"),
-    ObjectType("wooden_toy_car", "木のおもちゃの車", "obstacle", (0.14, 0.07, 0.07), 0.15, 0.5,
+    ObjectType("wooden_toy_car", "obstacle", (0.14, 0.07, 0.07), 0.15, 0.5,
                "primitives", {"body": _c(210, 165, 100), "cabin": _c(185, 135, 75),
                               "wheels": _c(60, 40, 25), "window": _c(120, 170, 200)},
                shape="irregular", colour="", material=""),
-    ObjectType("teddy_bear", "テディベア", "obstacle", (0.16, 0.12, 0.22), 0.25, 0.9,
+    ObjectType("teddy_bear", "obstacle", (0.16, 0.12, 0.22), 0.25, 0.9,
                "primitives", {"fur": _c(160, 105, 55), "muzzle": _c(225, 195, 150),
                               "eyes": _c(20, 15, 10), "nose": _c(35, 20, 15)},
                shape="irregular", colour="brown", material=""),
-    ObjectType("baby_bottle", "哺乳瓶", "obstacle", (0.07, 0.07, 0.18), 0.12, 0.6, "hull",
+    ObjectType("baby_bottle", "obstacle", (0.07, 0.07, 0.18), 0.12, 0.6, "hull",
                {"body": _c(235, 240, 245, 0.85), "collar": _c(120, 190, 235),
                 "nipple": _c(240, 200, 140, 0.9), "milk": _c(250, 250, 245)},
                shape="cylinder", colour="clear", material="plastic"),
-    ObjectType("white_cup", "白いコップ", "obstacle", (0.08, 0.08, 0.10), 0.15, 0.6, "hull",
+    ObjectType("white_cup", "obstacle", (0.08, 0.08, 0.10), 0.15, 0.6, "hull",
                {"body": _c(245, 245, 245), "inside": _c(225, 225, 225)},
                shape="cylinder", colour="", material="ceramic"),
-    ObjectType("camera", "カメラ", "obstacle", (0.13, 0.08, 0.09), 0.45, 0.6, "primitives",
+    ObjectType("camera", "obstacle", (0.13, 0.08, 0.09), 0.45, 0.6, "primitives",
                {"body": _c(30, 30, 32), "lens": _c(55, 55, 60), "glass": _c(40, 60, 110),
                 "button": _c(180, 180, 185)},
                shape="box", colour="black", material=""),
-    ObjectType("black_soy_sauce_bottle", "黒い醤油差し", "obstacle", (0.06, 0.06, 0.15), 0.20, 0.6,
+    ObjectType("black_soy_sauce_bottle", "obstacle", (0.06, 0.06, 0.15), 0.20, 0.6,
                "hull", {"body": _c(25, 18, 15), "cap": _c(190, 30, 30), "label": _c(235, 225, 200)},
                shape="cylinder", colour="", material="glass"),
-    ObjectType("salt_container", "塩の容器", "obstacle", (0.07, 0.07, 0.13), 0.25, 0.6, "hull",
+    ObjectType("salt_container", "obstacle", (0.07, 0.07, 0.13), 0.25, 0.6, "hull",
                {"body": _c(40, 90, 190), "lid": _c(240, 240, 240), "label": _c(250, 250, 250)},
                shape="cylinder", colour="blue", material="plastic"),
-    ObjectType("banana", "バナナ", "obstacle", (0.19, 0.06, 0.045), 0.12, 0.7, "hull",
+    ObjectType("banana", "obstacle", (0.19, 0.06, 0.045), 0.12, 0.7, "hull",
                {"peel": _c(240, 205, 45), "tips": _c(80, 60, 25)},
                shape="irregular", colour="yellow", material=""),
-    ObjectType("book", "本", "obstacle", (0.15, 0.04, 0.22), 0.40, 0.6, "hull",
+    ObjectType("book", "obstacle", (0.15, 0.04, 0.22), 0.40, 0.6, "hull",
                {"cover": _c(35, 95, 70), "pages": _c(245, 240, 225), "spine": _c(200, 170, 60)},
                shape="box", colour="green", material=""),
-    ObjectType("vase", "花瓶", "obstacle", (0.10, 0.10, 0.22), 0.50, 0.6, "hull",
+    ObjectType("vase", "obstacle", (0.10, 0.10, 0.22), 0.50, 0.6, "hull",
                {"body": _c(70, 120, 170), "rim": _c(230, 230, 235)},
                shape="cylinder", colour="blue", material="glass"),
-    ObjectType("potted_plant", "鉢植え", "obstacle", (0.13, 0.13, 0.22), 0.60, 0.7, "primitives",
+    ObjectType("potted_plant", "obstacle", (0.13, 0.13, 0.22), 0.60, 0.7, "primitives",
                {"pot": _c(175, 85, 50), "soil": _c(70, 45, 30), "leaves": _c(55, 135, 55)},
                shape="irregular", colour="green", material="ceramic"),
-    ObjectType("alarm_clock", "目覚まし時計", "obstacle", (0.11, 0.06, 0.13), 0.30, 0.6,
+    ObjectType("alarm_clock", "obstacle", (0.11, 0.06, 0.13), 0.30, 0.6,
                "primitives", {"body": _c(210, 40, 45), "face": _c(250, 250, 245),
                               "bells": _c(200, 200, 205), "hands": _c(20, 20, 20)},
                shape="irregular", colour="red", material="metal"),
-    ObjectType("lemon", "レモン", "obstacle", (0.09, 0.06, 0.06), 0.10, 0.6, "hull",
+    ObjectType("lemon", "obstacle", (0.09, 0.06, 0.06), 0.10, 0.6, "hull",
                {"peel": _c(245, 225, 40)}, shape="sphere", colour="yellow", material=""),
-    ObjectType("desk_lamp", "デスクライト", "obstacle", (0.16, 0.12, 0.32), 0.80, 0.7,
+    ObjectType("desk_lamp", "obstacle", (0.16, 0.12, 0.32), 0.80, 0.7,
                "primitives", {"base": _c(35, 35, 40), "arm": _c(200, 200, 205),
                               "shade": _c(235, 180, 40), "bulb": _c(255, 250, 210)},
                shape="irregular", colour="yellow", material="metal"),
-    ObjectType("pencil_cup", "ペン立て", "obstacle", (0.08, 0.08, 0.15), 0.20, 0.6, "hull",
+    ObjectType("pencil_cup", "obstacle", (0.08, 0.08, 0.15), 0.20, 0.6, "hull",
                {"body": _c(90, 90, 100), "pencils": _c(240, 190, 40), "tips": _c(220, 60, 60)},
                shape="cylinder", colour="grey", material="metal"),
-    ObjectType("stapler", "ホッチキス", "obstacle", (0.15, 0.04, 0.06), 0.25, 0.6, "hull",
+    ObjectType("stapler", "obstacle", (0.15, 0.04, 0.06), 0.25, 0.6, "hull",
                {"base": _c(30, 30, 35), "top": _c(40, 110, 200)},
                shape="box", colour="blue", material="metal"),
-    ObjectType("bowl", "お椀", "obstacle", (0.14, 0.14, 0.06), 0.20, 0.6, "primitives",
+    ObjectType("bowl", "obstacle", (0.14, 0.14, 0.06), 0.20, 0.6, "primitives",
                {"outside": _c(150, 40, 30), "inside": _c(200, 60, 45)},
                shape="irregular", colour="red", material="wooden"),
-    ObjectType("teapot", "ティーポット", "obstacle", (0.20, 0.13, 0.15), 0.60, 0.6, "primitives",
+    ObjectType("teapot", "obstacle", (0.20, 0.13, 0.15), 0.60, 0.6, "primitives",
                {"body": _c(235, 235, 230), "pattern": _c(70, 110, 180), "lid": _c(235, 235, 230)},
                shape="irregular", colour="white", material="ceramic"),
-    ObjectType("candle", "ろうそく", "obstacle", (0.05, 0.05, 0.14), 0.15, 0.6, "hull",
+    ObjectType("candle", "obstacle", (0.05, 0.05, 0.14), 0.15, 0.6, "hull",
                {"wax": _c(245, 235, 215), "wick": _c(30, 25, 20), "holder": _c(190, 160, 70)},
                shape="cylinder", colour="white", material="wax"),
-    ObjectType("pepper_mill", "ペッパーミル", "obstacle", (0.06, 0.06, 0.18), 0.30, 0.6, "hull",
+    ObjectType("pepper_mill", "obstacle", (0.06, 0.06, 0.18), 0.30, 0.6, "hull",
                {"wood": _c(110, 65, 35), "knob": _c(190, 190, 195)},
                shape="cylinder", colour="brown", material="wooden"),
-    ObjectType("flashlight", "懐中電灯", "obstacle", (0.16, 0.045, 0.045), 0.20, 0.6, "hull",
+    ObjectType("flashlight", "obstacle", (0.16, 0.045, 0.045), 0.20, 0.6, "hull",
                {"body": _c(40, 40, 45), "head": _c(200, 200, 205), "lens": _c(240, 240, 200),
                 "switch": _c(210, 60, 40)}, shape="lying_cylinder", colour="black", material="metal"),
-    ObjectType("toy_robot", "おもちゃのロボット", "obstacle", (0.10, 0.06, 0.16), 0.20, 0.6,
+    ObjectType("toy_robot", "obstacle", (0.10, 0.06, 0.16), 0.20, 0.6,
                "primitives", {"body": _c(170, 175, 185), "head": _c(190, 195, 205),
                               "eyes": _c(40, 200, 255), "limbs": _c(220, 70, 50)},
                shape="irregular", colour="silver", material="plastic"),
-    ObjectType("tissue_box", "ティッシュ箱", "obstacle", (0.24, 0.12, 0.09), 0.20, 0.6, "hull",
+    ObjectType("tissue_box", "obstacle", (0.24, 0.12, 0.09), 0.20, 0.6, "hull",
                {"box": _c(120, 190, 215), "tissue": _c(250, 250, 250), "slot": _c(60, 90, 110)},
                shape="box", colour="light_blue", material="cardboard"),
     # ---- 14 targets --------------------------------------------------------
-    ObjectType("plastic_bottle", "ペットボトル", "target", (0.07, 0.07, 0.21), 0.25, 0.6, "hull",
+    ObjectType("plastic_bottle", "target", (0.07, 0.07, 0.21), 0.25, 0.6, "hull",
                {"body": _c(190, 225, 240, 0.75), "cap": _c(30, 90, 200), "label": _c(60, 160, 90),
                 "water": _c(170, 210, 235, 0.6)},
                shape="cylinder", colour="clear", material=""),
-    ObjectType("rubiks_cube", "ルービックキューブ", "target", (0.057, 0.057, 0.057), 0.10, 0.6,
+    ObjectType("rubiks_cube", "target", (0.057, 0.057, 0.057), 0.10, 0.6,
                "hull", {"body": _c(20, 20, 20), "red": _c(200, 20, 30), "green": _c(20, 160, 60),
                         "blue": _c(20, 70, 200), "yellow": _c(250, 215, 0),
                         "orange": _c(255, 120, 0), "white": _c(245, 245, 245)},
                shape="box", colour="colourful", material="plastic"),
-    ObjectType("blue_cigarette_box", "青いタバコの箱", "target", (0.056, 0.024, 0.088), 0.03, 0.5,
+    ObjectType("blue_cigarette_box", "target", (0.056, 0.024, 0.088), 0.03, 0.5,
                "hull", {"box": _c(25, 70, 170), "band": _c(245, 245, 245), "lid": _c(20, 55, 140)},
                shape="box", colour="", material="cardboard"),
-    ObjectType("hourglass", "砂時計", "target", (0.07, 0.07, 0.15), 0.25, 0.6, "primitives",
+    ObjectType("hourglass", "target", (0.07, 0.07, 0.15), 0.25, 0.6, "primitives",
                {"frame": _c(120, 75, 40), "glass": _c(220, 235, 245, 0.5), "sand": _c(225, 190, 120)},
                shape="cylinder", colour="brown", material="glass"),
-    ObjectType("soda_can", "缶ジュース", "target", (0.066, 0.066, 0.122), 0.35, 0.5, "hull",
+    ObjectType("soda_can", "target", (0.066, 0.066, 0.122), 0.35, 0.5, "hull",
                {"body": _c(200, 25, 35), "top": _c(200, 200, 205), "band": _c(245, 245, 245)},
                shape="cylinder", colour="red", material="metal"),
-    ObjectType("tennis_ball", "テニスボール", "target", (0.067, 0.067, 0.067), 0.058, 0.8, "hull",
+    ObjectType("tennis_ball", "target", (0.067, 0.067, 0.067), 0.058, 0.8, "hull",
                {"felt": _c(205, 230, 50), "seam": _c(245, 245, 240)}, shape="sphere", colour="yellow", material=""),
-    ObjectType("coffee_mug", "マグカップ", "target", (0.12, 0.085, 0.10), 0.30, 0.6, "primitives",
+    ObjectType("coffee_mug", "target", (0.12, 0.085, 0.10), 0.30, 0.6, "primitives",
                {"body": _c(40, 110, 70), "inside": _c(235, 230, 220), "handle": _c(40, 110, 70)},
                shape="irregular", colour="green", material="ceramic"),
-    ObjectType("milk_carton", "牛乳パック", "target", (0.07, 0.07, 0.19), 0.45, 0.6, "hull",
+    ObjectType("milk_carton", "target", (0.07, 0.07, 0.19), 0.45, 0.6, "hull",
                {"carton": _c(250, 250, 250), "label": _c(40, 120, 210), "cap": _c(240, 200, 40)},
                shape="box", colour="white", material=""),
-    ObjectType("orange", "オレンジ", "target", (0.075, 0.075, 0.072), 0.15, 0.7, "hull",
+    ObjectType("orange", "target", (0.075, 0.075, 0.072), 0.15, 0.7, "hull",
                {"peel": _c(245, 140, 20), "stem": _c(80, 110, 40)}, shape="sphere", colour="", material=""),
-    ObjectType("tv_remote", "テレビのリモコン", "target", (0.05, 0.17, 0.025), 0.12, 0.6, "hull",
+    ObjectType("tv_remote", "target", (0.05, 0.17, 0.025), 0.12, 0.6, "hull",
                {"body": _c(35, 35, 40), "buttons": _c(200, 200, 205), "power": _c(220, 40, 40)},
                shape="box", colour="black", material="plastic"),
-    ObjectType("juice_box", "紙パックのジュース", "target", (0.06, 0.04, 0.10), 0.22, 0.6, "hull",
+    ObjectType("juice_box", "target", (0.06, 0.04, 0.10), 0.22, 0.6, "hull",
                {"carton": _c(250, 165, 30), "label": _c(80, 170, 50), "straw": _c(245, 245, 245)},
                shape="box", colour="orange", material=""),
-    ObjectType("toy_block", "積み木", "target", (0.06, 0.06, 0.06), 0.08, 0.6, "hull",
+    ObjectType("toy_block", "target", (0.06, 0.06, 0.06), 0.08, 0.6, "hull",
                {"wood": _c(230, 80, 60), "letter": _c(250, 240, 200)},
                shape="box", colour="red", material="wooden"),
-    ObjectType("rubber_duck", "アヒルのおもちゃ", "target", (0.10, 0.08, 0.09), 0.06, 0.7,
+    ObjectType("rubber_duck", "target", (0.10, 0.08, 0.09), 0.06, 0.7,
                "primitives", {"body": _c(250, 215, 30), "beak": _c(245, 120, 20),
                               "eyes": _c(20, 20, 20)},
                shape="irregular", colour="yellow", material=""),
-    ObjectType("spray_can", "スプレー缶", "target", (0.055, 0.055, 0.19), 0.35, 0.5, "hull",
+    ObjectType("spray_can", "target", (0.055, 0.055, 0.19), 0.35, 0.5, "hull",
                {"body": _c(230, 110, 160), "cap": _c(250, 250, 250), "nozzle": _c(40, 40, 40)},
                shape="cylinder", colour="pink", material="metal"),
 )
 
 DESTINATIONS: tuple[DestinationType, ...] = (
-    DestinationType("desk", "机", (1.20, 0.60, 0.72), (0.70, 0.45), (0.72,), None, "above",
+    DestinationType("desk", (1.20, 0.60, 0.72), (0.70, 0.45), (0.72,), None, "above",
                     {"top": _c(170, 125, 80), "legs": _c(60, 60, 65)}),
-    DestinationType("dining_table", "ダイニングテーブル", (1.40, 0.80, 0.72), (0.70, 0.50), (0.72,),
+    DestinationType("dining_table", (1.40, 0.80, 0.72), (0.70, 0.50), (0.72,),
                     None, "above", {"top": _c(120, 80, 50), "legs": _c(95, 60, 35)}),
-    DestinationType("low_table", "ローテーブル", (0.90, 0.50, 0.40), (0.60, 0.40), (0.40,), None,
+    DestinationType("low_table", (0.90, 0.50, 0.40), (0.60, 0.40), (0.40,), None,
                     "above", {"top": _c(230, 225, 215), "legs": _c(150, 110, 70)}),
-    DestinationType("two_board_shelf", "二段の棚", (0.80, 0.35, 1.20), (0.70, 0.30), (0.42, 0.80),
+    DestinationType("two_board_shelf", (0.80, 0.35, 1.20), (0.70, 0.30), (0.42, 0.80),
                     0.34, "front", {"boards": _c(210, 190, 150), "frame": _c(140, 105, 70)}),
-    DestinationType("kitchen_counter", "キッチンカウンター", (1.50, 0.60, 0.90), (0.70, 0.45), (0.90,),
+    DestinationType("kitchen_counter", (1.50, 0.60, 0.90), (0.70, 0.45), (0.90,),
                     None, "above", {"top": _c(200, 200, 195), "cabinet": _c(245, 245, 240)}),
-    DestinationType("side_table", "サイドテーブル", (0.45, 0.45, 0.55), (0.40, 0.40), (0.55,), None,
+    DestinationType("side_table", (0.45, 0.45, 0.55), (0.40, 0.40), (0.55,), None,
                     "above", {"top": _c(90, 55, 35), "legs": _c(90, 55, 35)}),
 )
 
 ROOMS: tuple[RoomType, ...] = (
-    RoomType("living_room", "リビング", (5.0, 4.5), 2.6, _c(150, 110, 75), "flat",
+    RoomType("living_room", (5.0, 4.5), 2.6, _c(150, 110, 75), "flat",
              _c(235, 230, 215), 0.80, (1.0, 0.97, 0.9), ("sofa", "tv_stand", "rug")),
-    RoomType("kitchen", "キッチン", (4.0, 3.5), 2.5, _c(200, 200, 200), "checker",
+    RoomType("kitchen", (4.0, 3.5), 2.5, _c(200, 200, 200), "checker",
              _c(240, 240, 235), 0.90, (1.0, 1.0, 1.0), ("fridge", "cupboard")),
-    RoomType("dining_room", "ダイニング", (4.5, 4.0), 2.6, _c(130, 90, 60), "flat",
+    RoomType("dining_room", (4.5, 4.0), 2.6, _c(130, 90, 60), "flat",
              _c(225, 215, 195), 0.75, (1.0, 0.93, 0.82), ("cupboard", "chair")),
-    RoomType("bedroom", "寝室", (4.0, 4.0), 2.5, _c(180, 160, 140), "flat",
+    RoomType("bedroom", (4.0, 4.0), 2.5, _c(180, 160, 140), "flat",
              _c(200, 210, 230), 0.65, (1.0, 0.95, 0.88), ("bed", "wardrobe")),
-    RoomType("study", "書斎", (3.5, 3.5), 2.5, _c(110, 80, 55), "flat",
+    RoomType("study", (3.5, 3.5), 2.5, _c(110, 80, 55), "flat",
              _c(215, 200, 170), 0.70, (1.0, 0.94, 0.85), ("bookcase", "chair")),
-    RoomType("office", "オフィス", (5.0, 5.0), 2.8, _c(120, 125, 130), "checker",
+    RoomType("office", (5.0, 5.0), 2.8, _c(120, 125, 130), "checker",
              _c(235, 235, 235), 1.00, (0.95, 0.98, 1.0), ("cabinet", "chair", "whiteboard")),
-    RoomType("kids_room", "子ども部屋", (4.0, 3.5), 2.5, _c(170, 200, 120), "checker",
+    RoomType("kids_room", (4.0, 3.5), 2.5, _c(170, 200, 120), "checker",
              _c(250, 225, 160), 0.85, (1.0, 1.0, 0.95), ("bed", "toy_box")),
-    RoomType("japanese_room", "和室", (3.6, 3.6), 2.4, _c(195, 185, 130), "checker",
+    RoomType("japanese_room", (3.6, 3.6), 2.4, _c(195, 185, 130), "checker",
              _c(230, 220, 190), 0.75, (1.0, 0.96, 0.88), ("tansu", "cushion")),
-    RoomType("studio", "ワンルーム", (4.5, 3.0), 2.5, _c(160, 150, 140), "flat",
+    RoomType("studio", (4.5, 3.0), 2.5, _c(160, 150, 140), "flat",
              _c(245, 245, 245), 0.90, (1.0, 1.0, 1.0), ("bed", "fridge", "rug")),
-    RoomType("sunroom", "サンルーム", (4.0, 4.0), 2.7, _c(210, 190, 160), "checker",
+    RoomType("sunroom", (4.0, 4.0), 2.7, _c(210, 190, 160), "checker",
              _c(220, 235, 225), 1.10, (1.0, 1.0, 0.92), ("potted_tree", "armchair")),
 )
 
@@ -306,7 +307,8 @@ def get_room(name: str) -> RoomType:
 
 
 def catalog_dict() -> dict[str, list[dict]]:
-    """The whole catalogue as JSON-ready data (what ``bila-sim catalog --json`` prints)."""
+    """The whole catalogue as JSON-ready data (what ``bila-sim catalog --json`` prints, with each
+    entry's Japanese display name added)."""
     return {
         "rooms": [asdict(r) for r in ROOMS],
         "destinations": [asdict(d) for d in DESTINATIONS],

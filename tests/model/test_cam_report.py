@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from bila_model.data import load_arrays
 from bila_model.experiments.cam_report import cam_base_rates, cam_report, cam_report_markdown
+from bila_model.inputs import load_arrays
 from bila_sim import DatasetDir
 from bila_sim.data import load_facts
 from bila_sim.errors import ConfigError

@@ -6,11 +6,11 @@ import torch
 from inputs import random_inputs
 from torch.nn import functional as F
 
-from bila_model.data import BOS
 from bila_model.models import build_captioner
+from bila_model.models.captioner import CaptionerConfig
 from bila_model.models.decode import DecodeOptions, _greedy_choice, generate, plain_greedy
 from bila_model.models.knn import Datastore
-from bila_model.models.nnfcm import CaptionerConfig
+from bila_model.vocab import BOS
 
 V = 12
 TINY = CaptionerConfig(vocab_size=V, d_model=48, heads=2, ff=96, dropout=0.0)

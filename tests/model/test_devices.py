@@ -14,11 +14,11 @@ import torch
 from inputs import random_inputs
 
 from bila_model import cli, devices
-from bila_model.data import image_batch, image_tensors, load_arrays, scale_images
+from bila_model.inputs import image_batch, image_tensors, load_arrays, scale_images
 from bila_model.models import Datastore, build_captioner
 from bila_model.models.cam import CollisionAttentionModel
+from bila_model.models.captioner import CaptionerConfig
 from bila_model.models.decode import DecodeOptions, generate, next_log_probs
-from bila_model.models.nnfcm import CaptionerConfig
 from bila_sim import ConfigError, DatasetDir
 
 CUDA = torch.cuda.is_available()

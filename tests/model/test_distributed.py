@@ -25,7 +25,7 @@ from inputs import random_inputs
 
 from bila_model.distributed import Shard, split_sizes
 from bila_model.models import CamConfig, build_captioner
-from bila_model.models.nnfcm import CaptionerConfig
+from bila_model.models.captioner import CaptionerConfig
 from bila_model.train import TrainOptions, epoch_seed, train_cam, train_captioner
 
 CAM_OPTIONS = TrainOptions(epochs=2, batch_size=3)

@@ -1,11 +1,11 @@
 """bila_model.evaluate and the CAM's supervision: the AUROC (scikit-learn's, checked against the rank-sum
-formula), the map density, and the touched-object targets and geometric cues of `bila_model.data`."""
+formula), the map density, and the touched-object targets and geometric cues of `bila_model.inputs`."""
 
 import numpy as np
 import pytest
 
-from bila_model.data import OBSTACLE_TYPES, cam_targets, image_batch, load_arrays, touched_mask
 from bila_model.evaluate import auroc, f1_score, map_density
+from bila_model.inputs import OBSTACLE_TYPES, cam_targets, image_batch, load_arrays, touched_mask
 from bila_sim import DatasetDir, touched_obstacles
 
 

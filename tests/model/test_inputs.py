@@ -1,4 +1,4 @@
-"""bila_model.data: one preprocessing path for stored and live episodes, and the arrays (and their cache)
+"""bila_model.inputs: one preprocessing path for stored and live episodes, and the arrays (and their cache)
 a dataset's episodes become."""
 
 import shutil
@@ -6,8 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
-from bila_model import data as model_data
-from bila_model.data import IMAGE_SIZE, MAX_OBSTACLES, episode_inputs, load_arrays, record_inputs
+from bila_model import inputs as model_inputs
+from bila_model.inputs import IMAGE_SIZE, MAX_OBSTACLES, episode_inputs, load_arrays, record_inputs
 from bila_sim import DatasetDir, Outcome, episode_rng, instance_boxes, sample_scene
 from bila_sim.config import config_from_dict
 from bila_sim.data.schema import DEPTH_SCALE
@@ -51,7 +51,7 @@ def test_arrays_hold_outcomes_and_read_back_the_same_from_the_cache(tiny_data, t
     indices = sorted(data.splits()["cam"]["train"])
     fresh = load_arrays(copy, indices, progress=False)
     assert list((copy / ".cache").glob("arrays-*.npz"))
-    monkeypatch.setattr(model_data, "_decode", lambda *args: pytest.fail("decoded again: the cache was not read"))
+    monkeypatch.setattr(model_inputs, "_decode", lambda *args: pytest.fail("decoded again: the cache was not read"))
     cached = load_arrays(copy, indices, progress=False)
     assert sorted(fresh.index.tolist()) == indices
     for name in ("index", "rgbd", "placement", "target", "boxes", "box_mask", "segmentation", "obstacle_ids",
@@ -81,7 +81,7 @@ def test_a_cache_of_more_episodes_serves_a_subset_with_the_arrays_of_decoding_it
     assert set(subset) < set(every)
     alone = load_arrays(copy, subset, progress=False, cache=False)
     load_arrays(copy, every, progress=False)
-    monkeypatch.setattr(model_data, "_decode", lambda *args: pytest.fail("decoded: the covering cache was not read"))
+    monkeypatch.setattr(model_inputs, "_decode", lambda *args: pytest.fail("decoded: the covering cache was not read"))
     served = load_arrays(copy, subset, progress=False)
     assert len(list((copy / ".cache").glob("arrays-*.npz"))) == 1  # served, not written again
     for name in ("index", "rgbd", "placement", "target", "boxes", "box_mask", "segmentation", "obstacle_ids",
@@ -98,6 +98,6 @@ def test_a_cache_of_more_episodes_serves_a_subset_with_the_arrays_of_decoding_it
     def decode(*args):
         raise Decoded
 
-    monkeypatch.setattr(model_data, "_decode", decode)
+    monkeypatch.setattr(model_inputs, "_decode", decode)
     with pytest.raises(Decoded):
         load_arrays(copy, subset, progress=False)

@@ -132,7 +132,7 @@ JA_REFERENCES = {"a": ["ペットボトルが白いコップを倒すでしょ�
 
 def test_japanese_tokens_keep_compounds_and_drop_punctuation():
     pytest.importorskip("sudachipy")
-    tokens = metrics.tokenize_ja("把持しているペットボトルが、白いコップに当たる。! ?").split(" ")
+    tokens = metrics.spaced_tokens("把持しているペットボトルが、白いコップに当たる。! ?", "ja").split(" ")
     assert "ペットボトル" in tokens and "コップ" in tokens
     assert not {"、", "。", "!", "?", ""} & set(tokens)
 
@@ -142,8 +142,8 @@ def test_japanese_scores_without_meteor():
     with CaptionScorer() as s:
         result = s.score(JA_PREDICTIONS, JA_REFERENCES, lang="ja")
         assert s.meteor is None  # no JVM for Japanese
-    gts = {k: [metrics.tokenize_ja(r) for r in refs] for k, refs in JA_REFERENCES.items()}
-    res = {k: [metrics.tokenize_ja(JA_PREDICTIONS[k])] for k in JA_REFERENCES}
+    gts = {k: [metrics.spaced_tokens(r, "ja") for r in refs] for k, refs in JA_REFERENCES.items()}
+    res = {k: [metrics.spaced_tokens(JA_PREDICTIONS[k], "ja")] for k in JA_REFERENCES}
     assert result.corpus == {"BLEU-4": 100 * Bleu(4).compute_score(gts, res, verbose=0)[0][3], "METEOR": None,
                              "ROUGE-L": 100 * Rouge().compute_score(gts, res)[0],
                              "CIDEr-D": 100 * Cider().compute_score(gts, res)[0]}

@@ -10,14 +10,16 @@ import pytest
 import torch
 from inputs import random_inputs
 
-from bila_model.data import BOS, EOS, PAD, CaptionData, Vocabulary, caption_data, captioner_batch, load_arrays
 from bila_model.evaluate import evaluate
+from bila_model.features import caption_data
+from bila_model.inputs import CaptionData, captioner_batch, load_arrays
 from bila_model.models import CamConfig, DatastoreBuilder, build_captioner, check_method
+from bila_model.models.captioner import CaptionerConfig
 from bila_model.models.decode import DecodeOptions, generate
-from bila_model.models.nnfcm import CaptionerConfig
 from bila_model.models.regions import roi_pool
 from bila_model.runs import RunError, load_cam, load_captioner, load_weights
 from bila_model.train import TrainOptions, build_datastore, generalization_loss, train_cam, train_captioner
+from bila_model.vocab import BOS, EOS, PAD, Vocabulary
 from bila_sim.data.shards import DatasetDir
 from bila_sim.errors import BilaError, ConfigError
 from bila_sim.language import english_tokens

@@ -10,9 +10,9 @@ from bila_model.experiments.figures import cam_overlay
 from bila_model.experiments.outputs import main, write_outputs
 from bila_model.train import TrainOptions, train_captioner
 from bila_sim.data import DatasetDir
-from bila_sim.data.browse import read_run
-from bila_sim.errors import ConfigError
+from bila_sim.errors import BilaError, ConfigError
 from bila_sim.language import display_name
+from bila_sim.report.browse import read_run
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def test_the_command_line_and_its_errors(cap, tiny_cam, capsys):
     bad = cap / "predictions-val-broken.json"
     bad.write_text(json.dumps({"not": "rows"}), encoding="utf-8")
     try:
-        with pytest.raises(ConfigError, match="not a predictions file"):
+        with pytest.raises(BilaError, match="not a predictions file"):
             write_outputs(cap, "val", progress=False)
     finally:
         bad.unlink()

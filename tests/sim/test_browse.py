@@ -26,13 +26,15 @@ import numpy as np
 import pytest
 
 from bila_sim.data import DatasetDir
-from bila_sim.data.browse import caption_spans, read_run
 from bila_sim.errors import BilaError
-from bila_sim.facts import Outcome
+from bila_sim.facts import OUTCOME_KINDS, OUTCOME_VERBS, Outcome
 from bila_sim.language import Caption
-from bila_sim.viz.browse import CaptionView, EpisodeView, SiteWriter, highlighted, script_json
+from bila_sim.report.browse import caption_spans, read_run
+from bila_sim.report.sheet import sheet_figure, timeline_rows
+from bila_sim.report.site import SiteWriter, highlighted, script_json, style_sheet
+from bila_sim.report.views import CaptionView, EpisodeView
+from bila_sim.viz.colours import OUTCOME_COLOURS
 from bila_sim.viz.preview import LABEL_HEIGHT, label, wrap_pixels
-from bila_sim.viz.sheet import sheet_figure, timeline_rows
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 HOSTILE = '</script><script>window.pwned = 1</script><img src=x onerror="window.pwned = 2"> & "q" <!--'
@@ -151,6 +153,14 @@ def test_caption_spans_mark_the_phrases_and_the_names():
     assert {("積み木", "object"), ("花瓶", "object")} <= spans and any(c == "hit" for _, c in spans)
     html = highlighted(CaptionView("en", "the <b> will hit the vase", (), ((13, 21, "hit"), (21, 25, "object"))))
     assert html == 'the &lt;b&gt; will <span class="k-hit">hit the </span><span class="obj">vase</span>'
+
+
+def test_every_outcome_kind_has_one_colour_and_one_label_and_the_style_sheet_has_them():
+    assert list(OUTCOME_COLOURS) == [*OUTCOME_KINDS, "safe"] and set(OUTCOME_VERBS) == set(OUTCOME_KINDS)
+    sheet = style_sheet()
+    for kind, colour in OUTCOME_COLOURS.items():
+        assert f"--{kind}: {colour};" in sheet and f".k-{kind} {{ background: var(--{kind}); }}" in sheet
+    assert "$" not in sheet and max(len(line) for line in sheet.splitlines()) <= 120
 
 
 def test_text_from_the_data_is_escaped(hostile_site):

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 from situations import random_episode, things_of, with_evidence
 
-from bila_sim.errors import ConfigError, UnknownNameError
+from bila_sim.errors import UnknownNameError
 from bila_sim.facts import TARGET_ID, Outcome, is_collision
 from bila_sim.language.grammar import Caption, describe, display_name, required
+from bila_sim.language.ja import lexicon as ja_words
 from bila_sim.language.parse import caption_facts, mentioned_objects
 from bila_sim.world import catalog
 
@@ -89,7 +90,7 @@ def check_invariants(outcomes: list[Outcome], names: dict[int, str], seed: int, 
         for i in ids:
             assert display_name(names[i], c.lang).lower() in c.text.lower(), (c.text, names[i])
             if c.lang == "ja":
-                assert catalog.get_object(names[i]).name_ja in c.text, (c.text, names[i])
+                assert ja_words.NAMES[names[i]] in c.text, (c.text, names[i])
         if c.lang == "en":
             assert c.text[0].isupper() and c.text.endswith(".") and c.text.count(".") == 1, c.text
             assert " will " in c.text, c.text
@@ -125,15 +126,16 @@ def test_display_names():
     assert display_name("hand", "en") == "robot's hand" and display_name("forearm", "ja") == "ロボットの腕"
     assert display_name("rubiks_cube", "ja") == "ルービックキューブ"
     assert display_name("desk", "ja") == "机"
-    for entry in (*catalog.OBJECTS, *catalog.DESTINATIONS):
-        assert display_name(entry.name, "ja") == entry.name_ja
+    assert display_name("japanese_room", "ja") == "和室"
+    for entry in (*catalog.ROOMS, *catalog.OBJECTS, *catalog.DESTINATIONS):
+        assert display_name(entry.name, "ja") == ja_words.NAMES[entry.name]
         assert "_" not in display_name(entry.name, "en")
 
 
 def test_display_name_rejects_unknown_names_and_languages():
     with pytest.raises(UnknownNameError, match="spoon"):
         display_name("spoon", "en")
-    with pytest.raises(ConfigError, match="fr"):
+    with pytest.raises(UnknownNameError, match="unknown caption language 'fr'; valid caption language names are: en"):
         display_name("apple", "fr")
 
 

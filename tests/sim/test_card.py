@@ -2,7 +2,8 @@
 
 The card is written for the session's tiny real dataset (``tiny_data`` in
 tests/conftest.py); the numbers it prints are checked against values recomputed
-here from the manifest, shards and splits directly, not through `bila_sim.data.card`.
+here from the manifest, shards and splits directly, not through `bila_sim.report.card`. The baselines'
+scores come from a ``bila-model base-rates`` file made here by hand (the card only shows them).
 """
 
 from __future__ import annotations
@@ -16,12 +17,11 @@ from pathlib import Path
 import cv2
 import pytest
 
-from bila_sim.data.card import english_tokenizer, write_card
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_KINDS
-from bila_sim.language import display_name, english_tokens
-from bila_sim.language.parse import primary_object
+from bila_sim.language import display_name, primary_object
+from bila_sim.report.card import english_tokenizer, write_card
 from bila_sim.world import catalog
 
 SECTIONS = ("## Purpose", "## How it was generated", "## Sizes and splits", "## Distributions", "## Outcomes",
@@ -114,7 +114,7 @@ def test_without_a_japanese_tokenizer_the_card_says_so(data_dir: Path, tmp_path:
         "import sys",
         "sys.modules['sudachipy'] = None  # makes `import sudachipy` fail",
         "from pathlib import Path",
-        "from bila_sim.data.card import write_card",
+        "from bila_sim.report.card import write_card",
         f"write_card(Path({str(data_dir)!r}), Path({str(tmp_path / 'plain.md')!r}))",
     ])
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
@@ -188,29 +188,67 @@ def test_outcome_sets_and_shapes_match_the_shards(data_dir: Path, card: Path):
         assert sum(counts[k] for counts in rows.values()) == sum(o.kind == kind for r in records for o in r.outcomes)
 
 
-def test_the_template_baseline_is_scored_as_pycocoevalcap_scores_it(data_dir: Path, card: Path):
-    """The fixed template's CIDEr-D and BLEU-4, recomputed here with pycocoevalcap on the English tokens."""
-    cider_cls = pytest.importorskip("pycocoevalcap.cider.cider").Cider
-    bleu_cls = pytest.importorskip("pycocoevalcap.bleu.bleu").Bleu
+ROWS = ("oracle", "template", "majority", "geometric", "blind")
+
+
+def _base_rates(data_dir: Path, out: Path, **changes) -> Path:
+    """A base-rates file as ``bila-model base-rates --data DATA --pipeline caption --split test`` writes it
+    (scores made up: the card shows them, it does not check them), with ``changes`` to its keys."""
+    scores = {lang: {row: {"CIDEr-D": 261.96 - 40.04 * i - (lang == "ja"), "BLEU-4": 63.12 - i, "METEOR": 44.45,
+                           "ROUGE-L": 76.75, "grounded_obstacle_f1": 100.0} for i, row in enumerate(ROWS)}
+              for lang in ("en", "ja")}
+    result = {"data": str(data_dir), "pipeline": "caption", "split": "test", "dataset_sha256":
+              DatasetDir(data_dir).content_sha256(), "scores": scores, **changes}
+    out.write_text(json.dumps({k: v for k, v in result.items() if v is not None}), encoding="utf-8")
+    return out
+
+
+def test_without_base_rates_the_card_says_which_command_scores_the_baselines(data_dir: Path, card: Path):
     text = card.read_text(encoding="utf-8")
-    data = DatasetDir(data_dir)
-    test = data.splits()["caption"]["test"]
+    section = text[text.index("## Caption baselines"):text.index("## Example captions")]
+    assert "No scores on this card" in section and "bila-model base-rates --data" in section
+    assert "--base-rates" in section and "| language | baseline" not in section
+    test = DatasetDir(data_dir).splits()["caption"]["test"]
+    assert f"on the {len(test)} episodes of `caption/test`" in section
+    r = DatasetDir(data_dir).record(test[0])
+    obstacle = display_name(primary_object(list(r.outcomes), r.names), "en")
+    template = f"The {display_name(r.target, 'en')} being placed will hit the {obstacle} and tip over."
+    examples = re.findall(r"^- (en|ja) (oracle|template|blind): (.+)$", section, re.MULTILINE)
+    assert [(lang, name) for lang, name, _ in examples] == [(lang, name) for lang in ("en", "ja")
+                                                            for name in ("oracle", "template", "blind")]
+    assert ("en", "template", template) in examples
+
+
+def test_the_card_shows_the_scores_of_bila_model_base_rates(data_dir: Path, card: Path, tmp_path: Path):
+    out = tmp_path / "scored.md"
+    write_card(data_dir, out, _base_rates(data_dir, tmp_path / "base-rates-caption-test.json"))
+    text = out.read_text(encoding="utf-8")
     rows = {(row[0], row[1]): row[2:] for row in _table_after(text, "| language | baseline")}
-    assert set(rows) == {(lang, name) for lang in ("en", "ja") for name in ("oracle", "template", "blind")}
-    gts, res = {}, {}
-    for k in test:
-        r = data.record(k)
-        obstacle = display_name(primary_object(list(r.outcomes), r.names), "en")
-        res[k] = [" ".join(english_tokens(f"The {display_name(r.target, 'en')} being placed will hit the "
-                                          f"{obstacle} and tip over."))]
-        gts[k] = [" ".join(english_tokens(t)) for t in r.texts("en")]
-    cider, _ = cider_cls().compute_score(gts, res)
-    bleu, _ = bleu_cls(4).compute_score(gts, res, verbose=0)
-    cider_card, bleu_card, ratio = rows["en", "template"]
-    assert (cider_card, bleu_card) == (f"{100 * cider:.1f}", f"{100 * bleu[3]:.1f}")
-    assert rows["en", "oracle"][2] == "100.0%"  # the ratio is of the unrounded scores: within a rounding step
-    assert abs(float(ratio.rstrip("%")) - 100 * float(cider_card) / float(rows["en", "oracle"][0])) < 0.15
-    assert f"on the {len(test)} episodes of `caption/test`" in text
+    assert list(rows) == [(lang, row) for lang in ("en", "ja") for row in ROWS]
+    assert rows["en", "oracle"] == ["262.0", "63.1", "44.5", "76.8", "100.0%"]  # the file's numbers, .1f
+    assert rows["ja", "blind"][0] == f"{261.96 - 40.04 * 4 - 1:.1f}"
+    assert rows["en", "blind"][-1] == f"{(261.96 - 160.16) / 261.96:.1%}"
+    assert "No scores" not in text
+    plain = card.read_text(encoding="utf-8")  # only the baselines section differs from the card without scores
+    cut = lambda t: t[:t.index("## Caption baselines")] + t[t.index("## Example captions"):]  # noqa: E731
+    assert cut(text).replace("scored_files", "tiny_files") == cut(plain)
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"dataset_sha256": "0" * 64}, "scores another dataset"),
+    ({"dataset_sha256": None}, "no dataset_sha256"),
+    ({"split": "val"}, "scores caption/val"),
+    ({"scores": {"en": {"oracle": {"CIDEr-D": "many"}}}}, "not language -> row -> metric -> number"),
+])
+def test_a_base_rates_file_of_another_dataset_is_refused(data_dir: Path, tmp_path: Path, changes, message):
+    rates = _base_rates(data_dir, tmp_path / "rates.json", **changes)
+    done = subprocess.run([sys.executable, "-m", "bila_sim.cli", "card", str(data_dir), "--out",
+                           str(tmp_path / "card.md"), "--base-rates", str(rates)], capture_output=True, text=True)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert message in done.stderr and f"bila-model base-rates --data {data_dir}" in done.stderr
+    assert not (tmp_path / "card.md").exists()
+    with pytest.raises(BilaError, match="does not exist"):
+        write_card(data_dir, tmp_path / "card.md", tmp_path / "missing.json")
 
 
 def test_twenty_random_captions_per_language_from_the_data(data_dir: Path, card: Path):

@@ -7,6 +7,8 @@ import sys
 import pytest
 
 from bila_sim.errors import UnknownNameError
+from bila_sim.language import display_name
+from bila_sim.language.ja import lexicon as ja_words
 from bila_sim.world import catalog
 
 PAPER_OBJECTS = {
@@ -26,8 +28,10 @@ def test_counts_match_the_paper():
 def test_names_are_unique_and_bilingual():
     names = [e.name for e in (*catalog.ROOMS, *catalog.DESTINATIONS, *catalog.OBJECTS)]
     assert len(names) == len(set(names))
-    for entry in (*catalog.ROOMS, *catalog.DESTINATIONS, *catalog.OBJECTS):
-        assert entry.name_ja and not entry.name_ja.isascii(), entry.name
+    for name in names:
+        ja = display_name(name, "ja")
+        assert ja and not ja.isascii(), name
+    assert set(ja_words.NAMES) == {*names, "hand", "forearm"}, "the Japanese lexicon names every entry, nothing more"
 
 
 def test_paper_objects_are_in_the_catalogue():

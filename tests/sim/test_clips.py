@@ -8,7 +8,9 @@ import pytest
 
 from bila_sim.data import DatasetDir
 from bila_sim.errors import BilaError, ConfigError
-from bila_sim.viz.clips import FPS, SPEED, STEP_SECONDS, clip_steps, write_video
+from bila_sim.report.clips import FPS, SPEED, clip_steps
+from bila_sim.viz.video import write_video
+from bila_sim.world.physics import TIMESTEP
 
 av = pytest.importorskip("av", reason="clips need PyAV (pip install av)")
 
@@ -28,7 +30,7 @@ def test_clip_steps_play_the_whole_placement_in_slow_motion():
     steps = clip_steps(750)
     assert steps[0] == 0 and steps[-1] == 749 and steps == sorted(set(steps))
     stride = steps[1] - steps[0]
-    assert abs(stride * STEP_SECONDS * FPS - SPEED) < 0.05  # each frame advances SPEED / FPS simulated seconds
+    assert abs(stride * TIMESTEP * FPS - SPEED) < 0.05  # each frame advances SPEED / FPS simulated seconds
     assert clip_steps(1) == [0] and clip_steps(750, fps=30, speed=1.0)[1] == 17
     with pytest.raises(ConfigError, match="fps"):
         clip_steps(10, fps=0)
@@ -49,7 +51,9 @@ def test_frames_round_trip_through_the_encoder(tmp_path, suffix, codec):
     assert name == codec and len(decoded) == 12 and decoded[0].shape == (46, 64, 3)
     assert abs(seconds - 1.0) < 0.2
     assert np.abs(decoded[5][:45, :63].astype(int) - frames[5]).mean() < 8  # lossy, but the same picture
-    assert not list(tmp_path.glob(".*tmp*"))  # written under a temporary name, then renamed
+    assert [p.name for p in tmp_path.iterdir()] == [f"c{suffix}"]  # written under a temporary name, then renamed
+    again = write_video(frames, tmp_path / f"again{suffix}", fps=12)
+    assert again.path.read_bytes() == info.path.read_bytes()  # the same frames give the same file
 
 
 def test_bad_video_requests_are_refused(tmp_path):

@@ -16,7 +16,6 @@ import pytest
 
 from bila_sim.config import GeneratorConfig, config_from_dict, load_config
 from bila_sim.data import EpisodeRecord, InstanceRecord
-from bila_sim.data.card import write_card
 from bila_sim.data.generate import encode_episode, episode_rng, generate
 from bila_sim.data.replay import replay_frames
 from bila_sim.data.schema import depth_from_mm, depth_to_mm
@@ -29,8 +28,9 @@ from bila_sim.language import Caption, describe
 from bila_sim.language.grammar import required
 from bila_sim.language.parse import caption_facts, involved_objects
 from bila_sim.language.truth import false_facts
+from bila_sim.report.card import write_card
+from bila_sim.report.sheet import episode_sheet
 from bila_sim.viz.fonts import japanese_font
-from bila_sim.viz.sheet import episode_sheet
 
 SMALL = dataclasses.replace(GeneratorConfig(), dataset=dataclasses.replace(GeneratorConfig().dataset, shard_size=4))
 

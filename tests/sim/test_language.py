@@ -12,7 +12,8 @@ from situations import random_episode, things_of, with_evidence
 
 from bila_sim.data.shards import DatasetDir, ShardReader
 from bila_sim.facts import TARGET_ID, Outcome, Thing
-from bila_sim.language import relations, words
+from bila_sim.language import relations
+from bila_sim.language.en import lexicon as en_words
 from bila_sim.language.grammar import describe
 from bila_sim.language.parse import caption_facts
 
@@ -159,10 +160,10 @@ def test_no_english_verb_phrase_has_two_meanings():
     """A phrase in two tables (it was "jostle {o}", a plain hit and a fused hit-and-push) makes a
     sentence the parser cannot read back: episode 2423 of the default preset drew it and failed
     validation."""
-    meanings = {"hit": words.EN_HIT, "hit hard": words.EN_HIT_HARD, "hit lightly": words.EN_HIT_LIGHT,
-                "lands on": words.EN_LAND, **{f"hit and {kind}": v for kind, v in words.EN_FUSED.items()}}
-    passive = {"passive hit": words.EN_PASSIVE_HIT,
-               **{f"passive hit and {kind}": v for kind, v in words.EN_FUSED_PASSIVE.items()}}
+    meanings = {"hit": en_words.HIT, "hit hard": en_words.HIT_HARD, "hit lightly": en_words.HIT_LIGHT,
+                "lands on": en_words.LAND, **{f"hit and {kind}": v for kind, v in en_words.FUSED.items()}}
+    passive = {"passive hit": en_words.PASSIVE_HIT,
+               **{f"passive hit and {kind}": v for kind, v in en_words.FUSED_PASSIVE.items()}}
     for tables in (meanings, passive):
         seen: dict[str, str] = {}
         for meaning, phrases in tables.items():

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from bila_sim.config import GeneratorConfig
-from bila_sim.data import ray_backend
+from bila_sim.data import ray_backend, ray_cluster
 from bila_sim.data.generate import generate
 
 EPISODES, SEED, SHARD_SIZE = 24, 3, 6
@@ -172,7 +172,7 @@ def test_a_job_whose_actor_dies_for_good_moves_to_a_new_actor(tmp_path):
     done = _python(tmp_path, f"""
 import os, time
 from pathlib import Path
-from bila_sim.data import ray_backend
+from bila_sim.data import connect_ray, ray_backend
 
 def dies_until(job, workdir, tick):  # its process dies (as if killed) on its first `deaths` attempts
     counter, deaths = job
@@ -183,7 +183,7 @@ def dies_until(job, workdir, tick):  # its process dies (as if killed) on its fi
     tick(1)
     return attempt
 
-with ray_backend.connect("local", 1) as ray, ray_backend.ActorPool(ray, 1) as pool:
+with connect_ray("local", 1) as ray, ray_backend.ActorPool(ray, 1) as pool:
     (job, attempt), = pool.run(dies_until, [(Path({str(tmp_path / "attempts")!r}), {deaths})])
     while pool.done() != 1:  # its tick reaches the progress actor (sent without waiting)
         time.sleep(0.05)
@@ -256,4 +256,4 @@ def test_actors_one_per_cpu_spread_over_nodes_with_an_even_share_of_each_gpu():
 def test_ray_missing_is_one_line_of_advice(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ImportError, match=r"pip install -e '\.\[ray\]'"):
-        ray_backend.import_ray()
+        ray_cluster.import_ray()

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import textwrap
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from bila_sim.data.shards import EpisodeRecord
 from bila_sim.errors import BilaError
+from bila_sim.facts import OUTCOME_VERBS
 from bila_sim.viz.colours import colorize_depth, colorize_segmentation
 from bila_sim.viz.fonts import japanese_font
-
-if TYPE_CHECKING:
-    from bila_sim.data import EpisodeRecord
 
 
 def _overlay(rgb: np.ndarray, mask: np.ndarray, color: tuple[int, int, int], alpha: float = 0.5) -> np.ndarray:
@@ -83,11 +81,6 @@ def sheet_figure(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_a
         text.text(0, 0.88 - row * 0.065, line, fontsize=8, va="top", fontproperties=ja if lang == "ja" else None)
     _timeline(fig, grid[3, :], episode, names)
     return fig
-
-
-OUTCOME_VERBS = {"hit": "hits", "lands_on": "lands on", "knocks": "knocks", "tips_over": "tips over",
-                 "falls_off": "falls off", "rolls": "rolls", "pushed": "is pushed"}
-"""How an outcome kind reads between its subject and its object (in the timelines)."""
 
 
 def outcome_text(kind: str, subject: str, obj: str | None) -> str:

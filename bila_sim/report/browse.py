@@ -1,24 +1,20 @@
-"""Browsing a dataset: the static site of ``bila-sim browse`` and the clips of ``bila-sim show --video``.
+"""Browsing a dataset: the static site of ``bila-sim browse``.
 
 `browse` reads a dataset (and, optionally, captioner run folders), renders a
-clip of every chosen episode by re-simulating its stored plan (on demand: the
-dataset stores no video; clips are kept in the site's ``clips/`` folder and
+clip of every chosen episode (`bila_sim.report.clips.render_clips`: on demand,
+the dataset stores no video; clips are kept in the site's ``clips/`` folder and
 reused while the dataset is the same), works out what each caption states and
 where (the phrase and name spans the site highlights), and hands the episodes
-to `bila_sim.viz.browse.SiteWriter`. What a run folder must hold is in
-docs/browse.md: the ``predictions-NAME.json`` and ``metrics-NAME.json`` of
-``bila-model evaluate``, and for p(collision), the attention maps and the error
-categories the files of ``python -m bila_model.experiments.outputs``.
+to `bila_sim.report.site.SiteWriter`. What a run folder must hold is in
+docs/browse.md and is read through `bila_sim.data.run_outputs`: the predictions
+and metrics of ``bila-model evaluate``, and for p(collision), the attention maps
+and the error categories the files of ``python -m bila_model.experiments.outputs``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import multiprocessing as mp
 import re
-import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -27,81 +23,29 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from bila_sim.data.replay import ReplayReport, replay_frames
+from bila_sim.data.run_outputs import (
+    cam_path,
+    categories_path,
+    evaluation_names,
+    metrics_path,
+    predictions_path,
+    read_cam,
+    read_categories,
+    read_metrics,
+    read_predictions,
+    read_run_config,
+)
 from bila_sim.data.shards import DatasetDir, ShardReader
 from bila_sim.errors import BilaError, ConfigError, UnknownNameError
 from bila_sim.facts import STATES
-from bila_sim.language import LANGS, display_name
-from bila_sim.language.parse import outcome_phrases
-from bila_sim.viz.browse import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary, SiteWriter, slug
-from bila_sim.viz.clips import FPS, SPEED, ClipInfo, clip_steps, episode_frames, require_av, write_video
-from bila_sim.world import render
+from bila_sim.language import display_name, outcome_phrases
+from bila_sim.language import get as get_language
+from bila_sim.report.clips import render_clips
+from bila_sim.report.site import SiteWriter, slug
+from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary
 
-CLIP_FORMAT = 1
-"""Bumped when clips change, so that a site's cached clips are made again."""
 OBJECT_ROLES = ("target", "obstacle", "hand", "forearm")
 """Instances whose names a caption's highlights mark."""
-
-
-# ---- clips -----------------------------------------------------------------------------------
-
-
-def episode_clip(data_dir: str | Path, index: int, out: str | Path, fps: int = FPS,
-                 speed: float = SPEED) -> tuple[ClipInfo, ReplayReport]:
-    """Re-simulate stored episode ``index`` and write its clip to ``out`` (``.webm`` or ``.mp4``)."""
-    require_av()  # before the replay, not after it
-    record = DatasetDir(data_dir).record(index)
-    steps = clip_steps(record.steps, fps, speed)
-    report, frames = replay_frames(data_dir, index, steps)
-    return write_video(episode_frames(record, frames, steps), out, fps), report
-
-
-def _clip_job(job: tuple[str, int, str, int, float, dict]) -> tuple[int, bool]:
-    data_dir, index, out, fps, speed, meta = job
-    _, report = episode_clip(data_dir, index, out, fps, speed)
-    Path(out).with_suffix(".json").write_text(json.dumps({**meta, "agrees": report.agrees}), encoding="utf-8")
-    return index, report.agrees
-
-
-def _dataset_key(data: DatasetDir) -> str:
-    return hashlib.sha256(json.dumps([s["sha256"] for s in data.manifest["shards"]]).encode()).hexdigest()[:16]
-
-
-def render_clips(data_dir: str | Path, indices: Sequence[int], folder: Path, workers: int = 1, fps: int = FPS,
-                 speed: float = SPEED, progress: bool = True) -> tuple[dict[int, bool], int]:
-    """Clips ``folder/K.webm`` of episodes ``indices``, reusing the ones made from this dataset with these
-    settings; returns whether each replay agreed with the record, and how many clips were rendered now."""
-    data = DatasetDir(data_dir)
-    meta = {"format": CLIP_FORMAT, "dataset": _dataset_key(data), "fps": fps, "speed": speed}
-    agrees: dict[int, bool] = {}
-    jobs = []
-    for k in indices:
-        clip, side = folder / f"{k}.webm", folder / f"{k}.json"
-        try:
-            known = json.loads(side.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
-            known = {}
-        if clip.exists() and {key: known.get(key) for key in meta} == meta:
-            agrees[k] = bool(known.get("agrees"))
-        else:
-            jobs.append((str(data.path), int(k), str(clip), fps, speed, meta))
-    if jobs:
-        require_av()
-    bar = tqdm(total=len(jobs), unit="clip", desc="rendering clips", disable=not progress or not jobs)
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            k, ok = _clip_job(job)
-            agrees[k] = ok
-            bar.update(1)
-    else:
-        # As in generation: fork is fastest, but not once this process holds a GL context.
-        fork = sys.platform.startswith("linux") and not render.has_gl_context()
-        with mp.get_context("fork" if fork else "spawn").Pool(min(workers, len(jobs))) as pool:
-            for k, ok in pool.imap_unordered(_clip_job, jobs):
-                agrees[k] = ok
-                bar.update(1)
-    bar.close()
-    return agrees, len(jobs)
 
 
 # ---- what a caption states, and where --------------------------------------------------------
@@ -124,11 +68,10 @@ def caption_spans(text: str, lang: str, objects: Iterable[str]) -> tuple[tuple[i
     """Where ``text`` states an outcome (phrase spans, classed by the kind they state, read with the
     grammar's own patterns as `bila_sim.language.predicted_kinds` does) and names one of ``objects``
     (catalogue names; class ``"object"``)."""
-    if lang not in LANGS:
-        raise ConfigError(f"unknown caption language {lang!r}; use one of {', '.join(LANGS)}")
+    language = get_language(lang)
     spans: list[tuple[int, int, str]] = []
-    folded = text.lower() if lang == "en" else text
-    if len(folded) != len(text):  # lower() changed a length (a rare letter): match the text as written
+    folded = language.fold(text)
+    if len(folded) != len(text):  # folding changed a length (a rare letter): match the text as written
         folded = text
     rest = folded
     for pattern, kinds in outcome_phrases(lang):
@@ -144,10 +87,7 @@ def caption_spans(text: str, lang: str, objects: Iterable[str]) -> tuple[tuple[i
         except UnknownNameError:
             continue
     for name in sorted(shown, key=lambda n: -len(shown[n])):
-        if lang == "en":
-            pattern = re.compile(r"(?<![a-z'])" + re.escape(shown[name].lower()) + r"(?:e?s)?(?![a-z])")
-        else:
-            pattern = re.compile(re.escape(shown[name]))
+        pattern = re.compile(language.name_pattern(shown[name]))
         for match in list(pattern.finditer(rest)):
             spans.append((match.start(), match.end(), "object"))
             rest = _blank(rest, match)
@@ -181,66 +121,44 @@ class RunEvaluation:
     categories: dict[int, tuple[str, str]] = field(default_factory=dict)
 
 
-def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as error:
-        raise BilaError(f"{path} is unreadable ({error}); write it again") from None
-
-
 def read_run(run: str | Path, taken: set[str] | None = None) -> list[RunEvaluation]:
-    """Every evaluation in captioner run folder ``run``: ``predictions-NAME.json`` with its
-    ``metrics-NAME.json`` (per-episode scores) and, where present, ``cam-SPLIT.json`` (p(collision) and
-    attention maps) and ``categories-NAME.json`` (error categories). ``taken`` holds the evaluation ids
-    already used in the site (new ones are added)."""
+    """Every evaluation in captioner run folder ``run`` (`bila_sim.data.run_outputs`): its predictions with
+    their metrics (per-episode scores) and, where present, the CAM outputs of its split (p(collision) and
+    attention maps) and its error categories. ``taken`` holds the evaluation ids already used in the site
+    (new ones are added)."""
     run = Path(run)
-    config_path = run / "config.json"
-    if not config_path.exists():
-        raise BilaError(f"--run {run}: not a run folder (no config.json); give a trained captioner run")
-    config = _read_json(config_path)
+    config = read_run_config(run)
     if config.get("kind") != "captioner":
         raise BilaError(f"--run {run} is a {config.get('kind')!r} run; give a captioner run (it names its CAM)")
     lang, method = config.get("lang", "en"), config.get("method", "?")
     taken = taken if taken is not None else set()
     out = []
-    for path in sorted(run.glob("predictions-*.json")):
-        name = path.stem[len("predictions-"):]
+    for name in evaluation_names(run):
         split = name.split("-")[0]
-        rows = _read_json(path)
-        try:
-            predictions = {int(r["episode"]): str(r["prediction"]) for r in rows}
-            references = {int(r["episode"]): list(r.get("references", [])) for r in rows}
-        except (TypeError, KeyError, ValueError):
-            raise BilaError(f"{path}: not a predictions file of `bila-model evaluate` "
-                            "(rows of episode, prediction, references)") from None
+        rows = read_predictions(run, name)
+        predictions = {r.episode: r.prediction for r in rows}
+        references = {r.episode: r.references for r in rows}
         notes = []
         scores: dict[int, dict[str, float]] = {}
         corpus: dict[str, float] = {}
-        metrics_path = run / f"metrics-{name}.json"
-        if metrics_path.exists():
-            metrics = _read_json(metrics_path)
-            for metric, values in metrics.get("per_item", {}).items():
+        metrics = read_metrics(run, name)
+        if metrics is not None:
+            for metric, values in metrics.per_item.items():
                 for k, v in values.items():
-                    scores.setdefault(int(k), {})[metric] = float(v) if v is not None else float("nan")
-            corpus = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float)) and k != "episodes"
-                      and not isinstance(v, bool)}
+                    scores.setdefault(k, {})[metric] = v if v is not None else float("nan")
+            corpus = {k: float(v) for k, v in metrics.corpus.items()
+                      if isinstance(v, (int, float)) and k != "episodes" and not isinstance(v, bool)}
         else:
-            notes.append(f"no {metrics_path.name}: no per-episode scores (re-run `bila-model evaluate`)")
-        cam: dict[int, tuple[float, np.ndarray]] = {}
-        cam_path = run / f"cam-{split}.json"
-        if cam_path.exists():
-            for e in _read_json(cam_path).get("episodes", []):
-                cam[int(e["episode"])] = (float(e["p_collision"]), np.asarray(e["attention"], np.float32))
-        else:
-            notes.append(f"no {cam_path.name}: no p(collision) or attention (write it with "
+            notes.append(f"no {metrics_path(run, name).name}: no per-episode scores (re-run `bila-model evaluate`)")
+        cam_rows = read_cam(run, split)
+        cam = {e.episode: (e.p_collision, np.asarray(e.attention, np.float32)) for e in cam_rows or ()}
+        if cam_rows is None:
+            notes.append(f"no {cam_path(run, split).name}: no p(collision) or attention (write it with "
                          f"`python -m bila_model.experiments.outputs --run {run} --split {split}`)")
-        categories: dict[int, tuple[str, str]] = {}
-        category_path = run / f"categories-{name}.json"
-        if category_path.exists():
-            for e in _read_json(category_path).get("episodes", []):
-                categories[int(e["episode"])] = (str(e["category"]), str(e.get("reason", "")))
-        else:
-            notes.append(f"no {category_path.name}: no error categories (written by "
+        category_rows = read_categories(run, name)
+        categories = {e.episode: (e.category, e.reason) for e in category_rows or ()}
+        if category_rows is None:
+            notes.append(f"no {categories_path(run, name).name}: no error categories (written by "
                          "`python -m bila_model.experiments.outputs` when the evaluation exists)")
         ident = base = slug(f"{run.name}-{name}")
         n = 2
@@ -250,7 +168,8 @@ def read_run(run: str | Path, taken: set[str] | None = None) -> list[RunEvaluati
         evaluation = Evaluation(ident, f"{run.name} ({name})", str(run), name, method, lang, corpus, tuple(notes))
         out.append(RunEvaluation(evaluation, split, lang, predictions, references, scores, cam, categories))
     if not out:
-        raise BilaError(f"--run {run} has no predictions-*.json: evaluate it first (`bila-model evaluate --run {run}`)")
+        raise BilaError(f"--run {run} has no {predictions_path(run, '*').name}: evaluate it first "
+                        f"(`bila-model evaluate --run {run}`)")
     return out
 
 
@@ -392,5 +311,4 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
                          tuple(warnings))
 
 
-__all__ = ["BrowseSummary", "RunEvaluation", "browse", "caption_spans", "episode_clip", "read_run",
-           "render_clips"]
+__all__ = ["BrowseSummary", "RunEvaluation", "browse", "caption_spans", "read_run"]

@@ -1,9 +1,10 @@
-"""Episodes as model inputs: arrays at the training resolution, vocabulary, torch datasets.
+"""Episodes as model inputs: arrays at the training resolution, and the tensors and batches made of them.
 
-The models read bila_sim's HDF5 shards as `bila_sim.EpisodeRecord`s (through
-`bila_sim.DatasetDir` and `bila_sim.data.ShardReader`). Images are resized once to `IMAGE_SIZE` (112 px: small
-CNNs trained from scratch on 2 CPU cores) and kept in memory as uint8 / float16;
-the resized arrays of a dataset are cached next to it (``.cache/``), keyed by
+Below the models: what a model is given, never what one computes (what a frozen CAM computes for
+the captioners is `bila_model.features`). The models read bila_sim's HDF5 shards as
+`bila_sim.EpisodeRecord`s (through `bila_sim.DatasetDir` and `bila_sim.data.ShardReader`). Images are
+resized once to `IMAGE_SIZE` (112 px: small CNNs trained from scratch on 2 CPU cores) and kept in memory
+as uint8 / float16; the resized arrays of a dataset are cached next to it (``.cache/``), keyed by
 the manifest's checksums and the episodes, so a second run does not decode the shards
 again; a cache of more episodes serves any subset of them (the CAM's run decodes every
 episode, and the captioners' splits and evaluation read its cache, not the shards).
@@ -19,25 +20,21 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from bila_model.vocab import BOS, PAD
 from bila_sim import DatasetDir, DatasetError, EpisodeRecord, Outcome, touched_obstacles
 from bila_sim.data import ShardReader
-from bila_sim.language import LANGS
+from bila_sim.files import replacing, write_text
+from bila_sim.language import codes
 from bila_sim.world import obstacles as obstacle_catalogue
-
-if TYPE_CHECKING:
-    from bila_model.models import CollisionAttentionModel
-from bila_sim.language import tokenize
 
 IMAGE_SIZE = 112
 DEPTH_RANGE = 3.0
@@ -46,10 +43,6 @@ CACHE_VERSION = 3
 """Bumped when the cached arrays' layout changes (2: outcomes stored as Outcome tuples;
 3: outcomes carry their cause's evidence, schema 2)."""
 MAX_OBSTACLES = 12
-PAD, BOS, EOS, UNK = 0, 1, 2, 3
-SPECIALS = ("<pad>", "<bos>", "<eos>", "<unk>")
-MAX_TOKENS = 64
-"""Longest caption kept (tokens, with <bos> and <eos>); longer ones are cut."""
 OBSTACLE_TYPES = tuple(o.name for o in obstacle_catalogue())
 """The catalogue's obstacle types, the classes of the CAM's type head."""
 CUES = ("placement_on_pixels", "placement_in_box", "placement_near_box", "visible_area", "depth_gap")
@@ -60,48 +53,6 @@ placement's map (metres: the map is the planned box projected into the image, so
 covers may stand in front of it or behind it)."""
 MAP_GRID = 14
 """Cells per side of the CAM's attention map (its features' resolution, stride 8 at 112 px)."""
-
-
-@dataclass
-class Vocabulary:
-    """Token <-> id, built from the training split only (other splits map unknowns to <unk>)."""
-
-    tokens: list[str]
-
-    def __post_init__(self) -> None:
-        self.index = {t: i for i, t in enumerate(self.tokens)}
-
-    def __len__(self) -> int:
-        return len(self.tokens)
-
-    @classmethod
-    def build(cls, sentences: list[list[str]], min_count: int = 1) -> Vocabulary:
-        counts: dict[str, int] = {}
-        for sentence in sentences:
-            for token in sentence:
-                counts[token] = counts.get(token, 0) + 1
-        words = sorted(t for t, c in counts.items() if c >= min_count)
-        return cls([*SPECIALS, *words])
-
-    def encode(self, tokens: list[str]) -> list[int]:
-        ids = [BOS, *(self.index.get(t, UNK) for t in tokens)][: MAX_TOKENS - 1]
-        return [*ids, EOS]
-
-    def decode(self, ids: list[int], lang: str) -> str:
-        words = []
-        for i in ids:
-            if i == EOS:
-                break
-            if i not in (PAD, BOS):
-                words.append(self.tokens[i])
-        return (" " if lang == "en" else "").join(words)
-
-    def to_json(self) -> str:
-        return json.dumps(self.tokens, ensure_ascii=False)
-
-    @classmethod
-    def from_json(cls, text: str) -> Vocabulary:
-        return cls(json.loads(text))
 
 
 def box_code(boxes: np.ndarray, size: int) -> np.ndarray:
@@ -191,7 +142,7 @@ def as_arrays(inputs: dict[str, np.ndarray], index: int = 0) -> EpisodeArrays:
     """One episode's inputs (no references, no outcomes) as `EpisodeArrays`, for live captioning."""
     return EpisodeArrays(np.array([index]), *(inputs[k][None] for k in ("rgbd", "placement", "target", "boxes",
                                                                        "box_mask", "segmentation", "obstacle_ids")),
-                         np.array([False]), {index: {"en": [], "ja": []}}, {index: []}, {index: {}})
+                         np.array([False]), {index: {lang: [] for lang in codes()}}, {index: []}, {index: {}})
 
 
 def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: int = IMAGE_SIZE,
@@ -214,13 +165,9 @@ def load_arrays(data_dir: str | Path, indices: list[int] | None = None, size: in
         arrays, meta = _decode(data, wanted, size, progress)
         if cache:  # through files of this process's own: processes that decode at once do not clash
             folder.mkdir(exist_ok=True)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
-            np.savez(tmp, **arrays)
-            tmp.replace(path)
-            meta_path = path.with_suffix(".json")
-            tmp_meta = meta_path.with_name(f"{meta_path.name}.{os.getpid()}.tmp")
-            tmp_meta.write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
-            tmp_meta.replace(meta_path)
+            with replacing(path, suffix=".npz") as tmp:  # np.savez appends .npz to a name without it
+                np.savez(tmp, **arrays)
+            write_text(path.with_suffix(".json"), json.dumps(meta, ensure_ascii=False))
     return EpisodeArrays(
         arrays["index"], arrays["rgbd"], arrays["placement"], arrays["target"], arrays["boxes"],
         arrays["box_mask"], arrays["segmentation"], arrays["obstacle_ids"], arrays["collision"],
@@ -247,7 +194,7 @@ def _covering_cache(data: DatasetDir, size: int, wanted: set[int] | None) -> Pat
         return None
     best: tuple[int, Path] | None = None
     for candidate in sorted((data.path / ".cache").glob(f"arrays-{size}-*.npz")):
-        if candidate.name.endswith(".tmp.npz"):
+        if ".tmp" in candidate.name:  # a cache another process is writing (`replacing`)
             continue
         with np.load(candidate) as z:  # an npz reads one member at a time: the index alone is cheap
             held = {int(k) for k in z["index"]}
@@ -288,7 +235,7 @@ def _decode(data: DatasetDir, wanted: set[int] | None, size: int, progress: bool
                     columns[name].append(value)
                 columns["index"].append(k)
                 columns["collision"].append(record.collision)
-                meta["captions"][k] = {lang: record.texts(lang) for lang in LANGS}
+                meta["captions"][k] = {lang: record.texts(lang) for lang in codes()}
                 meta["outcomes"][k] = [dataclasses.astuple(o) for o in record.outcomes]
                 meta["names"][k] = record.names
                 bar.update(1)
@@ -425,23 +372,7 @@ def limit_indices(indices: list[int], limit: int | None) -> list[int]:
     return indices if limit is None else indices[:limit]
 
 
-# ---- the frozen CAM's features and captioner batches ------------------------------------
-@torch.no_grad()
-def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.ndarray,
-                 batch_size: int = 64) -> dict[str, torch.Tensor]:
-    """The frozen CAM's outputs the captioner reads, for ``rows`` (float16, in CPU memory), computed in
-    fp32 on the CAM's device: its feature map, attention map, target feature map, and per obstacle
-    the touch probability and the catalogue type distribution."""
-    device = next(cam.parameters()).device
-    out: dict[str, list] = {k: [] for k in ("features", "attention", "target_map", "touch", "types")}
-    for r in batches(len(rows), batch_size, None):
-        o = cam(image_tensors(arrays, rows[r], device))
-        for key, value in (("features", o.features), ("attention", o.attention), ("target_map", o.target_map),
-                           ("touch", torch.sigmoid(o.touch_logit)), ("types", torch.softmax(o.type_logit, -1))):
-            out[key].append(value.half().cpu())
-    return {k: torch.cat(v) for k, v in out.items()}
-
-
+# ---- what the captioners read -------------------------------------------------------------
 def scene_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:
     """What every captioner reads of the scene for ``rows``: the placement map pooled to the CAM map's
     grid (float16) and `obstacle_inputs`."""
@@ -459,24 +390,12 @@ def pixel_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Ten
 @dataclass
 class CaptionData:
     """Everything a captioner needs of one split, in episode order: its inputs (episode-first tensors,
-    the keys of `bila_model.models.nnfcm.VisualTokens`), the references and their token ids."""
+    the keys of `bila_model.models.tokens.VisualTokens`), the references and their token ids."""
 
     index: list[int]
     inputs: dict[str, torch.Tensor]
     references: list[list[str]]
     tokens: list[list[list[int]]]
-
-
-def caption_data(arrays: EpisodeArrays, cam: CollisionAttentionModel | None, indices: list[int],
-                 vocab: Vocabulary, lang: str) -> CaptionData:
-    """The captioner inputs of ``indices``: through the frozen ``cam``, or (None, the "w/o CAM"
-    captioner) the images themselves."""
-    rows = arrays.rows(indices)
-    refs = [arrays.captions[int(arrays.index[r])][lang] for r in rows]
-    inputs = {**scene_inputs(arrays, rows),
-              **(cam_features(cam, arrays, rows) if cam is not None else pixel_inputs(arrays, rows))}
-    return CaptionData(indices, inputs, refs,
-                       [[vocab.encode(tokenize(t, lang)) for t in episode_refs] for episode_refs in refs])
 
 
 def _pad(sequences: list[list[int]]) -> torch.Tensor:

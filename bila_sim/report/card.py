@@ -3,17 +3,20 @@
 A dataset is only usable by others when they can see what is in it without
 opening HDF5 files: how it was made, how big each split is, which rooms,
 objects and outcomes it covers, what its captions look like and what it can
-not be trusted for. `write_card` reads the manifest, the splits and every
-shard, and writes that description (plus a few example pictures) so that no
-number in it is typed by hand and none can drift from the data.
+not be trusted for. `write_card` reads the dataset's summaries
+(`bila_sim.data.load_facts`) and writes that description (plus a few example
+pictures, `bila_sim.report.strips`) so that no number in it is typed by hand
+and none can drift from the data.
 
-It also measures how much the references say beyond the obvious (`caption_baselines`):
-on the caption test split, CIDEr-D and BLEU-4 of the grammar itself (the *oracle*: a
-fresh caption from the stored facts, another random draw), of a *fixed template* filled
-with the true target and the true obstacle, and of a *blind* sentence that sees only the
-target. A template that scores near the oracle means references that need no grounding.
+Its caption baselines section shows how much the references say beyond the obvious:
+the captions of `bila_sim.data.baseline_captions` (the grammar itself, a fixed
+template, a blind sentence) and, given the file ``bila-model base-rates`` writes
+for caption/test, their scores. The card does not score them itself: the models'
+scorer lives in bila_model, which bila_sim does not import, and one number per
+baseline is only had by reading what that scorer wrote. The file is refused unless
+it was made from this very dataset (its ``dataset_sha256``).
 
-The card is deterministic: the same dataset gives the same bytes (no
+The card is deterministic: the same dataset (and base-rates file) gives the same bytes (no
 timestamps, every table sorted, seeded draws), so a card can be committed and diffed.
 """
 
@@ -26,88 +29,45 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS
-from bila_sim.data.shards import (
-    DatasetError,
-    EpisodeRecord,
-    ShardReader,
-    decode_rows,
-    sha256_file,
-    version_error,
-)
+from bila_sim.data.schema import MANIFEST, SPLITS
+from bila_sim.data.shards import DatasetDir
 from bila_sim.data.splits import PARTS, PIPELINES, PROPORTIONS, leaks
+from bila_sim.data.summary import (
+    CARD_SEED_KEY,
+    DatasetFacts,
+    EpisodeSummary,
+    baseline_captions,
+    blind_choice,
+    by_count,
+    load_facts,
+)
 from bila_sim.errors import BilaError, MissingDependencyError
-from bila_sim.facts import FIRST_OBSTACLE_ID, OUTCOME_KINDS, STATES, Outcome, Thing
-from bila_sim.language import LANGS, describe, display_name, english_tokens, japanese_tokenizer_name, japanese_tokens
-from bila_sim.language.parse import primary_object
-from bila_sim.viz import colorize_depth, colorize_segmentation, label, write_png
+from bila_sim.facts import OUTCOME_KINDS
+from bila_sim.language import (
+    FIXED_CONSEQUENCE,
+    codes,
+    display_name,
+    english_tokens,
+    get,
+    japanese_tokenizer_name,
+    japanese_tokens,
+)
+from bila_sim.report.strips import PANEL, PANELS, pick_examples, write_pictures
 from bila_sim.world import catalog
 
-MAX_PICTURES = 6
-PANEL = 112
-"""Edge (px) of each picture panel: half the default 224, enough to see the scene, small on disk."""
-PANELS = "destination RGB | depth | instance segmentation | target close-up | placement (red) over RGB"
 EXAMPLE_CAPTIONS = 2
 """Reference captions shown per example episode and language."""
 RANDOM_CAPTIONS = 20
 """Captions drawn at random per language for the card (seeded by the dataset's seed)."""
-CARD_SEED_KEY = 9_999
-"""Spawn key (with the episode index for the oracle) of the card's draws, distinct from every
-episode index and from the splits' key."""
-TEMPLATE = {"en": "The {target} being placed will hit the {obstacle} and {consequence}.",
-            "ja": "把持している{target}は{obstacle}に当たって{consequence}でしょう。"}
-"""The fixed template of the baselines, per language (display names filled in)."""
-OBSTACLE_TEMPLATE = {"en": "The {target} being placed will hit the {obstacle}, which will {consequence}.",
-                     "ja": "把持している{target}は{obstacle}に当たって、その{obstacle}は{consequence}でしょう。"}
-"""`TEMPLATE` with the consequence said of the obstacle (`TEMPLATE` says it of the target)."""
-CONSEQUENCES = {"en": {"tips_over": "tip over", "falls_off": "fall off", "rolls": "roll away",
-                       "pushed": "slide away"},
-                "ja": {"tips_over": "倒れる", "falls_off": "落ちる", "rolls": "転がる", "pushed": "ずれる"}}
-"""How the template says each consequence; the fixed template always says ``tips_over``."""
-FIXED_CONSEQUENCE = "tips_over"
 PAPER = ("T. Komatsu, M. Kambara, S. Hatanaka, H. Matsuo, T. Hirakawa, T. Yamashita, H. Fujiyoshi and "
          "K. Sugiura, *Nearest Neighbor Future Captioning: Generating Descriptions for Possible Collisions "
          "in Object Placement Tasks*, Advanced Robotics, 2024 (arXiv:2407.13186)")
-
-
-@dataclass(frozen=True)
-class EpisodeSummary:
-    """What the card needs of one episode (everything but its images)."""
-
-    shard: str
-    row: int
-    index: int
-    collision: bool
-    room: str
-    destination: str
-    target: str
-    placement_mode: str
-    placement_surface: int
-    """The destination board the target was placed on (0 the lowest)."""
-    obstacles: tuple[str, ...]
-    outcomes: tuple[str, ...]
-    captions: tuple[tuple[str, str], ...]
-    typed_outcomes: tuple[Outcome, ...]
-    things: tuple[Thing, ...]
-    names: dict[int, str]
-    """Catalogue name of every instance id (what outcome subjects and objects refer to)."""
-
-
-@dataclass(frozen=True)
-class DatasetFacts:
-    """Everything the card says, gathered once from the manifest, the splits and the shards."""
-
-    manifest: dict
-    splits: dict[str, dict[str, list[int]]]
-    episodes: tuple[EpisodeSummary, ...]
-    attempts: int
-    rejected: tuple[tuple[int, str], ...]
-    provenance: dict[str, tuple[str, ...]]
-    """Provenance JSON -> the shards that carry it (several after a resume with another install)."""
-    bytes_on_disk: int
+BASE_RATES_SPLIT = ("caption", "test")
+"""The split whose base rates the card shows (``bila-model base-rates --pipeline caption --split test``)."""
+BASE_RATE_METRICS = ("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L")
+"""The scores of a base-rates file the card shows (x100, as the file holds them)."""
 
 
 @dataclass(frozen=True)
@@ -119,91 +79,44 @@ class Tokenizer:
     split: Callable[[str], list[str]]
 
 
-def write_card(data_dir: Path, out: Path) -> None:
+@dataclass(frozen=True)
+class Baselines:
+    """The caption baselines of the card: what they say on caption/test, and their scores if given."""
+
+    episodes: int
+    obstacle: str
+    """The blind caption's obstacle: the most common primary obstacle of caption/train."""
+    consequence: str
+    """The blind caption's consequence: the most common change of state of an obstacle in caption/train."""
+    examples: dict[str, dict[str, str]]
+    """Language -> baseline -> its caption for the first test episode."""
+    scores: dict[str, dict[str, dict[str, float]]] | None = None
+    """Language -> row -> metric -> score (x100), as ``bila-model base-rates`` wrote them; None when not given."""
+
+
+def write_card(data_dir: Path, out: Path, base_rates: Path | None = None) -> None:
     """Write the data card of the dataset in ``data_dir`` to Markdown file ``out``.
 
     The example pictures go to the folder ``<out without suffix>_files`` next
-    to it. Raises `DatasetError` when ``data_dir`` is not a finished dataset
-    and `BilaError` when the folder of ``out`` does not exist.
+    to it. ``base_rates`` is the ``base-rates-caption-test.json`` of
+    ``bila-model base-rates`` on this dataset; its scores fill the baselines
+    table (without it the card shows the baselines' captions and says how to
+    score them). Raises `DatasetError` when ``data_dir`` is not a finished
+    dataset and `BilaError` when the folder of ``out`` does not exist or
+    ``base_rates`` is missing, unreadable or made from another dataset.
     """
     data_dir, out = Path(data_dir), Path(out)
     if not out.parent.is_dir():
         raise BilaError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
     facts = load_facts(data_dir)
+    scores = read_base_rates(Path(base_rates), data_dir) if base_rates is not None else None
     tokenizers = {"en": english_tokenizer(), "ja": japanese_tokenizer()}
-    baselines = caption_baselines(facts, tokenizers)
+    baselines = caption_baselines(facts, scores)
     files = Path(str(out.with_suffix("")) + "_files")
     pictures = write_pictures(data_dir, pick_examples(facts.episodes), files)
     links = [f"{files.name}/{p.name}" for p in pictures]
     text = render_card(facts, links, tokenizers, baselines)
     out.write_text(text, encoding="utf-8")
-
-
-# ---------------------------------------------------------------- reading the data
-
-
-def load_facts(data_dir: Path) -> DatasetFacts:
-    """Read the manifest, check the splits against it and summarise every shard."""
-    manifest = _read_manifest(data_dir)
-    splits_path = data_dir / SPLITS
-    if not splits_path.is_file() or sha256_file(splits_path) != manifest.get("splits_sha256"):
-        raise DatasetError(f"{splits_path} is missing or does not match the manifest's checksum; "
-                           "run `bila-sim generate` again to rewrite the index")
-    episodes: list[EpisodeSummary] = []
-    rejected: list[tuple[int, str]] = []
-    provenance: dict[str, list[str]] = {}
-    attempts, size = 0, splits_path.stat().st_size + (data_dir / MANIFEST).stat().st_size
-    for entry in manifest["shards"]:
-        path = data_dir / entry["file"]
-        if not path.is_file():
-            raise DatasetError(f"{path} is listed in the manifest but missing; "
-                               "run `bila-sim generate` again to rebuild it")
-        size += path.stat().st_size
-        with ShardReader(path) as reader:
-            episodes += _shard_episodes(reader)
-            attrs = reader.attrs
-        attempts += int(attrs["attempts"])
-        rejected += [(int(r["index"]), str(r["reason"])) for r in json.loads(attrs["rejected"])]
-        provenance.setdefault(attrs["provenance"], []).append(path.name)
-    return DatasetFacts(manifest, json.loads(splits_path.read_text(encoding="utf-8")),
-                        tuple(sorted(episodes, key=lambda e: e.index)), attempts, tuple(sorted(rejected)),
-                        {k: tuple(v) for k, v in sorted(provenance.items())}, size)
-
-
-def _read_manifest(data_dir: Path) -> dict:
-    path = data_dir / MANIFEST
-    if not path.is_file():
-        raise DatasetError(f"{data_dir} has no {MANIFEST}: it is not a finished dataset; "
-                           f"run `bila-sim generate --out {data_dir}` first")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise DatasetError(f"{path} is not valid JSON ({error}); run `bila-sim generate` again "
-                           "to rewrite it") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or "shards" not in manifest:
-        raise DatasetError(f"{path} is not a bila dataset manifest; run `bila-sim generate` to make one")
-    if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise version_error(data_dir, manifest.get("schema_version"))
-    return manifest
-
-
-def _shard_episodes(reader: ShardReader) -> list[EpisodeSummary]:
-    columns = {name: reader.column(name) for name in
-               ("index", "collision", "room", "destination", "target", "placement_mode", "placement_surface")}
-    tables = {name: reader.episode_rows(name) for name in ("instances", "outcomes", "captions")}
-    out = []
-    for row in range(len(reader)):
-        rows = {name: per_episode[row] for name, per_episode in tables.items()}
-        inst, outcomes = rows["instances"], decode_rows("outcomes", rows)
-        out.append(EpisodeSummary(
-            reader.path.name, row, int(columns["index"][row]), bool(columns["collision"][row]),
-            str(columns["room"][row]), str(columns["destination"][row]), str(columns["target"][row]),
-            str(columns["placement_mode"][row]), int(columns["placement_surface"][row]),
-            tuple(n for n, r in zip(inst["name"], inst["role"], strict=True) if r == "obstacle"),
-            tuple(o.kind for o in outcomes),
-            tuple(zip(rows["captions"]["lang"], rows["captions"]["text"], strict=True)),
-            outcomes, decode_rows("things", rows), dict(zip(inst["id"], inst["name"], strict=True))))
-    return out
 
 
 # ---------------------------------------------------------------- tokenizers
@@ -229,185 +142,53 @@ def japanese_tokenizer() -> Tokenizer:
 # ---------------------------------------------------------------- baselines
 
 
-@dataclass(frozen=True)
-class Baselines:
-    """The baseline captions' scores on the caption test split (`caption_baselines`)."""
-
-    episodes: int
-    obstacle: str
-    """The blind caption's obstacle: the most common primary obstacle of caption/train."""
-    consequence: str
-    """The blind caption's consequence: the most common change of state of an obstacle in caption/train."""
-    scores: dict[str, dict[str, tuple[float, float]]]
-    """Language -> baseline ("oracle", "template", "blind") -> (CIDEr-D, BLEU-4), x100."""
-    examples: dict[str, dict[str, str]]
-    """Language -> baseline -> its caption for the first test episode."""
+def _base_rates_command(data_dir: Path) -> str:
+    pipeline, split = BASE_RATES_SPLIT
+    return f"bila-model base-rates --data {data_dir} --pipeline {pipeline} --split {split} --out DIR"
 
 
-def _scorers():
-    """pycocoevalcap's ``Cider`` (CIDEr-D) and ``Bleu`` classes, imported when a card is written."""
+def read_base_rates(path: Path, data_dir: Path) -> dict[str, dict[str, dict[str, float]]]:
+    """The scores (language -> row -> metric -> x100) of the base-rates file ``path``, refused unless it
+    scores caption/test of the dataset in ``data_dir`` (its ``dataset_sha256`` is
+    `bila_sim.data.DatasetDir.content_sha256` of that dataset)."""
+    again = f"re-run `{_base_rates_command(data_dir)}` and give its base-rates-caption-test.json"
     try:
-        from pycocoevalcap.bleu.bleu import Bleu
-        from pycocoevalcap.cider.cider import Cider
-    except ImportError:
-        raise MissingDependencyError("the data card's caption baselines need pycocoevalcap: "
-                                     "pip install -e '.[model]' (or pip install pycocoevalcap)") from None
-    return Cider, Bleu
+        result = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BilaError(f"--base-rates {path} does not exist; write it: {again}") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise BilaError(f"--base-rates {path} is unreadable ({error}); {again}") from None
+    if not isinstance(result, dict) or not isinstance(result.get("scores"), dict):
+        raise BilaError(f"--base-rates {path} is not a file of `bila-model base-rates`; {again}")
+    if "dataset_sha256" not in result:
+        raise BilaError(f"--base-rates {path} does not say which dataset it scores (no dataset_sha256: an older "
+                        f"bila-model wrote it); {again}")
+    if result["dataset_sha256"] != DatasetDir(data_dir).content_sha256():
+        raise BilaError(f"--base-rates {path} scores another dataset than {data_dir} (its dataset_sha256 differs); "
+                        f"{again}")
+    if (result.get("pipeline"), result.get("split")) != BASE_RATES_SPLIT:
+        raise BilaError(f"--base-rates {path} scores {result.get('pipeline')}/{result.get('split')}, the card shows "
+                        f"{'/'.join(BASE_RATES_SPLIT)}; {again}")
+    try:
+        return {lang: {row: {m: float(v) for m, v in metrics.items() if m in BASE_RATE_METRICS and v is not None}
+                       for row, metrics in rows.items()} for lang, rows in result["scores"].items()}
+    except (AttributeError, TypeError, ValueError):
+        raise BilaError(f"--base-rates {path}: its scores are not language -> row -> metric -> number; "
+                        f"{again}") from None
 
 
-def score_captions(hypotheses: dict[int, str], references: dict[int, list[str]], tokenizer: Tokenizer
-                   ) -> tuple[float, float]:
-    """Corpus CIDEr-D and BLEU-4 (x100) of one caption per key against its references, every sentence
-    cut by ``tokenizer`` (no Java: pycocoevalcap's scorers get the tokens joined by spaces)."""
-    cider, bleu = _scorers()
-    cut = lambda text: " ".join(tokenizer.split(text))  # noqa: E731
-    gts = {k: [cut(r) for r in refs] for k, refs in references.items()}
-    res = {k: [cut(hypotheses[k])] for k in references}
-    cider_score, _ = cider().compute_score(gts, res)
-    bleu_scores, _ = bleu(4).compute_score(gts, res, verbose=0)
-    return 100 * float(cider_score), 100 * float(bleu_scores[3])
-
-
-def template_caption(lang: str, target: str, obstacle: str, consequence: str = FIXED_CONSEQUENCE,
-                     whose: str = "target") -> str:
-    """`TEMPLATE` (``consequence`` befalls the target) or, with ``whose="obstacle"``, `OBSTACLE_TEMPLATE`,
-    in ``lang``, filled with display names and the phrase for ``consequence``."""
-    template = {"target": TEMPLATE, "obstacle": OBSTACLE_TEMPLATE}[whose]
-    return template[lang].format(target=display_name(target, lang), obstacle=display_name(obstacle, lang),
-                                 consequence=CONSEQUENCES[lang][consequence])
-
-
-def oracle_captions(episode: EpisodeSummary, seed: int) -> dict[str, str]:
-    """A fresh caption per language from the episode's stored facts (`describe`, one reference each),
-    drawn from ``SeedSequence(seed, spawn_key=(CARD_SEED_KEY, index))``, not the generator's draw."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CARD_SEED_KEY, episode.index)))
-    captions = describe(list(episode.typed_outcomes), episode.things, episode.destination,
-                        episode.placement_surface, rng, n_refs=1)
-    return {lang: next(c.text for c in captions if c.lang == lang) for lang in LANGS}
-
-
-def _obstacle_states(episode: EpisodeSummary) -> set[str]:
-    return {o.kind for o in episode.typed_outcomes if o.kind in STATES and o.subject >= FIRST_OBSTACLE_ID}
-
-
-def blind_choice(train: Sequence[EpisodeSummary]) -> tuple[str, str]:
-    """What a captioner that sees only the target would say of ``train``'s episodes: (the most common
-    primary obstacle, or "" when none collides; the most common change of state of an obstacle,
-    counted once per episode, or "tips_over" when there is none)."""
-    primaries = Counter(p for e in train if (p := primary_object(list(e.typed_outcomes), e.names)))
-    states = Counter(k for e in train for k in _obstacle_states(e))
-    return (_by_count(primaries)[0][0] if primaries else "",
-            _by_count(states)[0][0] if states else FIXED_CONSEQUENCE)
-
-
-def baseline_captions(test: Sequence[EpisodeSummary], train: Sequence[EpisodeSummary], seed: int
-                      ) -> dict[str, dict[str, dict[int, str]]]:
-    """Language -> baseline -> episode index -> caption, for the ``test`` episodes:
-
-    * ``oracle``: `oracle_captions` (the grammar's own ceiling: how alike two true captions are);
-    * ``template``: `TEMPLATE` with the true target and the true primary obstacle
-      (`bila_sim.language.parse.primary_object`; the blind one where nothing is hit) and the
-      fixed consequence "tip over";
-    * ``blind``: `TEMPLATE` with the true target and `blind_choice` of ``train``.
-
-    ``seed`` is the dataset's (the oracle's draws). Empty when ``train`` has no collision."""
-    obstacle, consequence = blind_choice(train)
-    if not obstacle:
-        return {}
-    oracle = {e.index: oracle_captions(e, seed) for e in test}
-    return {lang: {
-        "oracle": {k: captions[lang] for k, captions in oracle.items()},
-        "template": {e.index: template_caption(lang, e.target, primary_object(list(e.typed_outcomes), e.names)
-                                               or obstacle) for e in test},
-        "blind": {e.index: template_caption(lang, e.target, obstacle, consequence) for e in test}}
-        for lang in LANGS}
-
-
-def caption_baselines(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> Baselines:
-    """CIDEr-D and BLEU-4 of `baseline_captions` on caption/test against its stored references."""
+def caption_baselines(facts: DatasetFacts, scores: dict[str, dict[str, dict[str, float]]] | None = None
+                      ) -> Baselines:
+    """The baselines of caption/test (`bila_sim.data.baseline_captions`): what they say of its first
+    episode, with ``scores`` (`read_base_rates`) when given."""
     by_index = {e.index: e for e in facts.episodes}
     train = [by_index[i] for i in facts.splits["caption"]["train"]]
     test = [by_index[i] for i in facts.splits["caption"]["test"]]
     obstacle, consequence = blind_choice(train)
-    made = baseline_captions(test, train, facts.manifest["seed"]) if test else {}
-    scores: dict[str, dict[str, tuple[float, float]]] = {}
-    examples: dict[str, dict[str, str]] = {}
-    for lang, baselines in made.items():
-        references = {e.index: [t for lg, t in e.captions if lg == lang] for e in test}
-        tokenizer = tokenizers.get(lang) or english_tokenizer()
-        scores[lang] = {name: score_captions(captions, references, tokenizer) for name, captions in baselines.items()}
-        examples[lang] = {name: captions[test[0].index] for name, captions in baselines.items()}
-    return Baselines(len(test), obstacle, consequence, scores, examples)
-
-
-# ---------------------------------------------------------------- pictures
-
-
-def pick_examples(episodes: Sequence[EpisodeSummary], count: int = MAX_PICTURES) -> list[EpisodeSummary]:
-    """A varied handful: one episode per destination, colliding and safe in turn, then the lowest indices.
-
-    Within a destination the lowest index of the wanted kind is taken, so the
-    choice depends on the data only.
-    """
-    chosen: list[EpisodeSummary] = []
-    for k, dest in enumerate(sorted({e.destination for e in episodes})):
-        of_dest = [e for e in episodes if e.destination == dest]
-        wanted = [e for e in of_dest if e.collision == (k % 2 == 0)] or of_dest
-        chosen.append(wanted[0])
-    chosen += [e for e in episodes if e not in chosen]
-    return sorted(chosen[:count], key=lambda e: e.index)
-
-
-def write_pictures(data_dir: Path, examples: Sequence[EpisodeSummary], folder: Path) -> list[Path]:
-    """Write one strip per example into ``folder``; drops strips of episodes no longer shown."""
-    folder.mkdir(exist_ok=True)
-    paths = [folder / f"episode-{e.index:06d}.png" for e in examples]
-    for stale in sorted(set(folder.glob("episode-*.png")) - set(paths)):
-        stale.unlink()
-    for example, path in zip(examples, paths, strict=True):
-        with ShardReader(data_dir / example.shard) as reader:
-            episode = reader.record(example.row)
-        write_png(path, episode_strip(episode, example))
-    return paths
-
-
-def episode_strip(episode: EpisodeRecord, record: EpisodeSummary) -> np.ndarray:
-    """The five panels of an episode side by side, a title line and its first English caption under them."""
-    placed = episode.placement_map[..., None] > 0
-    overlay = np.where(placed, 0.4 * episode.rgb + [150, 10, 10], 0.4 * episode.rgb).astype(np.uint8)
-    panels = [_shrink(episode.rgb), _shrink(colorize_depth(episode.depth)),
-              _shrink(colorize_segmentation(episode.segmentation), cv2.INTER_NEAREST),
-              _shrink(episode.target_rgb), _shrink(overlay)]
-    strip = np.concatenate(panels, axis=1)
-    outcome = ", ".join(sorted(set(record.outcomes))) or "no outcome"
-    title = (f"episode {record.index}: {record.destination} in {record.room}, target {record.target}; "
-             f"{'colliding' if record.collision else 'safe'} ({outcome})")
-    english = next((text for lang, text in record.captions if lang == "en"), "(no English caption)")
-    for line in [*_wrap(title, strip.shape[1]), *_wrap(english, strip.shape[1])]:
-        strip = label(strip, line)
-    return strip
-
-
-def _shrink(image: np.ndarray, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
-    return cv2.resize(image, (PANEL, PANEL), interpolation=interpolation)
-
-
-def _wrap(text: str, width: int) -> list[str]:
-    """``text`` (made ASCII: OpenCV's fonts draw nothing else) in lines that fit ``width`` pixels."""
-    words = text.encode("ascii", "replace").decode().split()
-    lines: list[str] = []
-    for word in words:
-        candidate = f"{lines[-1]} {word}" if lines else word
-        if lines and _text_width(candidate) <= width - 8:
-            lines[-1] = candidate
-        else:
-            lines.append(word)
-    return lines
-
-
-def _text_width(text: str) -> int:
-    (w, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
-    return w
+    made = baseline_captions(test[:1], train, facts.manifest["seed"]) if test else {}
+    examples = {lang: {name: captions[test[0].index] for name, captions in baselines.items()}
+                for lang, baselines in made.items()}
+    return Baselines(len(test), obstacle, consequence, examples, scores)
 
 
 # ---------------------------------------------------------------- the Markdown
@@ -427,7 +208,7 @@ def _table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> list[str
     return [cells(headers), "|" + "|".join("---" for _ in headers) + "|", *(cells(r) for r in rows)]
 
 
-def _share(part: int, whole: int) -> str:
+def _share(part: float, whole: float) -> str:
     return f"{part / whole:.1%}" if whole else "n/a"
 
 
@@ -437,7 +218,7 @@ def _title(facts: DatasetFacts) -> list[str]:
     return ["# Data card: bila collision-captioning episodes", "",
             f"{n} episodes ({colliding} colliding, {n - colliding} safe) generated by `bila_sim` with seed "
             f"{facts.manifest['seed']}. Every number on this card is computed from the dataset itself "
-            "by `bila_sim.data.card.write_card`."]
+            "by `bila_sim.report.card.write_card`."]
 
 
 def _purpose() -> list[str]:
@@ -505,7 +286,7 @@ def _sizes(facts: DatasetFacts) -> list[str]:
     if reasons:
         lines += _table(("reason", "attempts", "episode indices"),
                         [(r, c, ", ".join(str(i) for i, why in facts.rejected if why == r))
-                         for r, c in _by_count(reasons)])
+                         for r, c in by_count(reasons)])
     else:
         lines.append("none.")
     return [*lines, "", *_split_table(facts)]
@@ -541,28 +322,23 @@ def _split_table(facts: DatasetFacts) -> list[str]:
             "Nesting: " + ("every part inside its CAM part." if not leaked else "; ".join(leaked) + ".")]
 
 
-def _by_count(counts: Counter) -> list[tuple[str, int]]:
-    """Most frequent first, ties by name: a stable order for every count table."""
-    return sorted(counts.items(), key=lambda nc: (-nc[1], nc[0]))
-
-
 def _distributions(facts: DatasetFacts) -> list[str]:
     eps = facts.episodes
-    ja = {e.name: e.name_ja for e in (*catalog.ROOMS, *catalog.DESTINATIONS, *catalog.OBJECTS)}
+    ja = {e.name: display_name(e.name, "ja") for e in (*catalog.ROOMS, *catalog.DESTINATIONS, *catalog.OBJECTS)}
     lines = ["## Distributions", ""]
     for title, key in (("Rooms", "room"), ("Destinations", "destination"), ("Targets", "target")):
         lines += [f"{title} (episodes):", "",
                   *_table((key, "Japanese", "episodes", "colliding"),
                           [(f"`{name}`", ja.get(name, ""), count,
                             sum(e.collision for e in eps if getattr(e, key) == name))
-                           for name, count in _by_count(Counter(getattr(e, key) for e in eps))]), ""]
+                           for name, count in by_count(Counter(getattr(e, key) for e in eps))]), ""]
     held = set(facts.manifest["config"]["dataset"]["unseen_obstacles"])
     placed = Counter(o for e in eps for o in e.obstacles)
     scenes = Counter(o for e in eps for o in set(e.obstacles))
     lines += ["Obstacles (how many were placed, in how many scenes; * held out by `unseen_objects`):", "",
               *_table(("obstacle", "Japanese", "instances", "scenes"),
                       [(f"`{name}`{' *' if name in held else ''}", ja.get(name, ""), count, scenes[name])
-                       for name, count in _by_count(placed)]), ""]
+                       for name, count in by_count(placed)]), ""]
     return [*lines, *_histograms(eps)]
 
 
@@ -584,7 +360,7 @@ def _outcomes(facts: DatasetFacts) -> list[str]:
             "word (\"so\", ので).", "",
             "Outcome sets (the set of kinds that happened in an episode; base rate = share of episodes):", "",
             *_table(("outcome set", "episodes", "base rate"),
-                    [(name, n, _share(n, len(eps))) for name, n in _by_count(sets)]), "",
+                    [(name, n, _share(n, len(eps))) for name, n in by_count(sets)]), "",
             *_shape_table(eps)]
 
 
@@ -645,29 +421,43 @@ def _language(facts: DatasetFacts, tokenizers: dict[str, Tokenizer]) -> list[str
                      "median length", "max length", "tokenizer"), rows)]
 
 
+def _template(lang: str) -> str:
+    """The fixed template of `bila_sim.language.template_caption` in ``lang``, its slots left open."""
+    templates = get(lang).templates
+    return templates.target.format(target="{target}", obstacle="{obstacle}",
+                                   consequence=templates.consequences[FIXED_CONSEQUENCE])
+
+
 def _baselines(b: Baselines) -> list[str]:
     lines = ["## Caption baselines", "",
-             f"CIDEr-D and BLEU-4 (x100, pycocoevalcap's `Cider` and `Bleu`, sentences cut by the tokenizers "
-             f"above) on the {b.episodes} episodes of `caption/test`, against their stored references:", "",
+             f"Captions that learn nothing, on the {b.episodes} episodes of `caption/test` "
+             "(`bila_sim.data.baseline_captions`):", "",
              "- *oracle*: a fresh caption from the episode's stored facts (`describe` with another random draw, "
              "its first caption per language): how alike two true captions are;",
-             "- *fixed template*: \"" + TEMPLATE["en"].format(target="{target}", obstacle="{obstacle}",
-                                                               consequence=CONSEQUENCES["en"][FIXED_CONSEQUENCE])
-             + "\" / \"" + TEMPLATE["ja"].format(target="{target}", obstacle="{obstacle}",
-                                                consequence=CONSEQUENCES["ja"][FIXED_CONSEQUENCE])
+             "- *fixed template*: \"" + _template("en") + "\" / \"" + _template("ja")
              + "\" with the true target and the true primary obstacle (the one every caption names);",
              f"- *blind*: that template with the true target, the most common primary obstacle of `caption/train` "
              f"(`{b.obstacle}`) and its most common change of state of an obstacle (`{b.consequence}`).", ""]
-    if not b.scores:
-        return [*lines, "No scores: the caption test split is empty (or caption/train names no obstacle)."]
-    rows = []
-    for lang, scores in b.scores.items():
-        oracle = scores["oracle"][0]
-        for name in ("oracle", "template", "blind"):
-            cider, bleu = scores[name]
-            rows.append((lang, name, f"{cider:.1f}", f"{bleu:.1f}", _share(cider, oracle) if oracle else "n/a"))
-    lines += [*_table(("language", "baseline", "CIDEr-D", "BLEU-4", "CIDEr-D / oracle"), rows), "",
-              "The three captions of the first test episode:", ""]
+    if not b.examples:
+        return [*lines, "No baselines: the caption test split is empty (or caption/train names no obstacle)."]
+    if b.scores is None:
+        lines.append("No scores on this card: `bila-model base-rates` scores these captions with the code that "
+                     "scores the models (`bila-model base-rates --data DIR --pipeline caption --split test --out "
+                     "RESULTS`); write the card with `--base-rates RESULTS/base-rates-caption-test.json` to show "
+                     "them here.")
+    else:
+        rows = []
+        for lang, scores in b.scores.items():
+            oracle = scores.get("oracle", {}).get("CIDEr-D")
+            for name, metrics in scores.items():
+                cider = metrics.get("CIDEr-D")
+                rows.append((lang, name, *(f"{metrics[m]:.1f}" if m in metrics else "n/a" for m in BASE_RATE_METRICS),
+                             _share(cider, oracle) if cider is not None and oracle else "n/a"))
+        lines += ["Their scores (x100) as `bila-model base-rates` wrote them (`base-rates-caption-test.json` of "
+                  "this dataset), with the code that scores the models, against the stored references; its "
+                  "*majority* and *geometric* rows are rules of its own (`bila_model/experiments/base_rates.py`):",
+                  "", *_table(("language", "baseline", *BASE_RATE_METRICS, "CIDEr-D / oracle"), rows)]
+    lines += ["", "The three captions of the first test episode:", ""]
     for lang, examples in b.examples.items():
         lines += [f"- {lang} {name}: {text}" for name, text in examples.items()]
     return lines
@@ -678,7 +468,7 @@ def _random_captions(facts: DatasetFacts) -> list[str]:
     lines = ["## Random captions", "",
              f"{RANDOM_CAPTIONS} captions per language drawn at random (seeded by the dataset's seed) from every "
              "episode's references:", ""]
-    for lang in LANGS:
+    for lang in codes():
         pool = [(e.index, text) for e in facts.episodes for lg, text in e.captions if lg == lang]
         chosen = sorted(rng.choice(len(pool), min(RANDOM_CAPTIONS, len(pool)), replace=False).tolist())
         lines += [f"{lang}:", "", *(f"{n}. (episode {pool[k][0]}) {pool[k][1]}" for n, k in enumerate(chosen, 1)),

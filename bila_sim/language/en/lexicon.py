@@ -1,21 +1,32 @@
-"""The caption lexicon: every phrase the grammar writes, in one place the parser reads too.
+"""The English lexicon: every word and phrase the English realiser writes and its parser reads.
 
-`bila_sim.language.grammar` draws from these lists and `bila_sim.language.parse`
-compiles them back into patterns, so the two cannot drift apart. English verb
-phrases are bare (the grammar adds "will"); ``{o}`` is an object's noun phrase,
-``{d}`` the destination, ``{a}`` the agent of a passive, ``{t}`` / ``{r}`` the
-target as subject / as the robot's object. Japanese predicates are
-``(complement, verb, conjugation class)``: ``g`` godan, ``i`` ichidan, ``s`` suru.
-No phrase contains a comma or " and ", "、" or "。": those mark clause boundaries.
+`bila_sim.language.en.realise` draws from these tables and
+`bila_sim.language.en.parse` compiles them back into patterns, so the two cannot
+drift apart. Verb phrases are bare (the realiser adds "will"); ``{o}`` is an
+object's noun phrase, ``{d}`` the destination, ``{a}`` the agent of a passive,
+``{t}`` / ``{r}`` the target as subject / as the robot's object, ``{p}`` the
+destination as a place. No phrase contains a comma or " and ": those mark
+clause boundaries. The tables the language-neutral planner reads too
+(`bila_sim.language.registry.Language.lexicon`) have the same names in every language.
 """
 
 from __future__ import annotations
 
-JaVerb = tuple[str, str, str]
+# ---- names ------------------------------------------------------------------------------------
+
+SPECIAL_NAMES = {"rubiks_cube": "Rubik's cube", "tv_remote": "TV remote",
+                 "two_board_shelf": "two-tier shelf", "hand": "robot's hand", "forearm": "robot's arm"}
+"""Display names that are not the catalogue name with spaces for underscores."""
+
+
+def display_name(name: str) -> str:
+    """How a caption names a catalogue entry or a robot part: its name in words."""
+    return SPECIAL_NAMES.get(name, name.replace("_", " "))
+
 
 # ---- noun phrases ---------------------------------------------------------------------------
 
-EN_COLOUR = {
+COLOUR = {
     "red": "red",
     "brown": "brown",
     "clear": "clear",
@@ -30,23 +41,7 @@ EN_COLOUR = {
     "colourful": "colourful",
     "pink": "pink",
 }
-JA_COLOUR = {
-    "red": "赤い",
-    "brown": "茶色の",
-    "clear": "透明な",
-    "black": "黒い",
-    "blue": "青い",
-    "yellow": "黄色い",
-    "green": "緑色の",
-    "grey": "灰色の",
-    "white": "白い",
-    "silver": "銀色の",
-    "light_blue": "水色の",
-    "colourful": "カラフルな",
-    "pink": "ピンクの",
-}
-"""No word for "orange": it would read as the orange (the fruit is a target), in both languages."""
-EN_MATERIAL = {
+MATERIAL = {
     "glass": "glass",
     "plastic": "plastic",
     "wooden": "wooden",
@@ -55,19 +50,14 @@ EN_MATERIAL = {
     "cardboard": "cardboard",
     "wax": "wax",
 }
-JA_MATERIAL = {
-    "glass": "ガラスの",
-    "plastic": "プラスチックの",
-    "wooden": "木製の",
-    "ceramic": "陶器の",
-    "metal": "金属の",
-    "cardboard": "紙製の",
-    "wax": "ろうの",
-}
-EN_SIZE = {"small": ("small", "little", "compact"), "big": ("big", "large", "bulky", "sizeable")}
-JA_SIZE = {"small": ("小さな", "小さい"), "big": ("大きな", "大きい")}
-
-EN_LOCATOR = {
+SIZE = {"small": ("small", "little", "compact"), "big": ("big", "large", "bulky", "sizeable")}
+TARGET_AGAIN = ("the {x}",)
+"""The target said again, after its first mention."""
+ATTRIBUTE_SEPARATOR = " "
+"""Between attribute words and the name ("the small red bowl")."""
+SECOND_ATTRIBUTE_P = 0.9
+"""Chance that a first mention states the next attribute in salience order too ("the red wooden bowl")."""
+LOCATOR = {
     "left": (" on the left", " on the left side", " on the left-hand side", " to the left"),
     "right": (" on the right", " on the right side", " on the right-hand side", " to the right"),
     "near": (
@@ -131,38 +121,7 @@ EN_LOCATOR = {
     "lower": (" on the lower board", " on the bottom board"),
 }
 """Post-nominal phrases per locator code (`bila_sim.language.relations`); {b} names the reference object."""
-JA_LOCATOR = {
-    "left": ("左の", "左側の", "左手の", "左寄りの"),
-    "right": ("右の", "右側の", "右手の", "右寄りの"),
-    "near": ("手前の", "手前にある", "一番手前の", "ロボットに近い方の", "手前側の", "こちら側の"),
-    "far": ("奥の", "奥にある", "一番奥の", "奥側の", "ロボットから遠い方の", "向こう側の"),
-    "behind": ("{b}の後ろの", "{b}の奥にある", "{b}のすぐ後ろの", "{b}の向こうにある", "{b}の背後の"),
-    "front": ("{b}の手前の", "{b}の前にある", "{b}のすぐ手前の", "{b}のこちら側にある", "{b}の前方の"),
-    "left_of": ("{b}の左にある", "{b}の左側の", "{b}の左手にある"),
-    "right_of": ("{b}の右にある", "{b}の右側の", "{b}の右手にある"),
-    "next_to": (
-        "{b}の隣の",
-        "{b}の横にある",
-        "{b}のそばにある",
-        "{b}のすぐ横の",
-        "{b}と並んでいる",
-        "{b}のすぐそばの",
-        "{b}付近の",
-        "{b}の近くにある",
-    ),
-    "edge": (
-        "{d}の端にある",
-        "{d}の縁にある",
-        "{d}の端ぎりぎりにある",
-        "{d}の縁に置かれた",
-        "{d}の端の",
-        "{d}のへりにある",
-        "{d}の端っこの",
-    ),
-    "upper": ("上の段の", "上段の", "上の棚の", "上段にある"),
-    "lower": ("下の段の", "下段の", "下の棚の", "下段にある"),
-}
-EN_ORDINAL = {
+ORDINAL = {
     "first": ("one of the {xs}", "the first {x}"),
     "other": ("the other {x}", "the other {x}"),
     "second": ("another {x}", "the second {x}"),
@@ -172,24 +131,14 @@ EN_ORDINAL = {
 }
 """(first mention, later mention) of instances told apart by order alone, when nothing spatial
 picks them out: "first" / "other" for two of a type, "first", "second", ... for more."""
-JA_ORDINAL = {
-    "first": ("一つ目の{x}", "一つ目の{x}"),
-    "other": ("もう一方の{x}", "もう一方の{x}"),
-    "second": ("二つ目の{x}", "二つ目の{x}"),
-    "third": ("三つ目の{x}", "三つ目の{x}"),
-    "fourth": ("四つ目の{x}", "四つ目の{x}"),
-    "fifth": ("五つ目の{x}", "五つ目の{x}"),
-}
-ORDINALS = ("first", "second", "third", "fourth", "fifth")
-EN_TWO = {
+TWO = {
     "near": "the nearer of the two {xs}",
     "far": "the farther of the two {xs}",
     "left": "the left one of the two {xs}",
     "right": "the right one of the two {xs}",
 }
 """Locators said as a choice between exactly two instances."""
-
-EN_TARGET = (
+TARGET = (
     "the grasped {x}",
     "the {x} in the robot's grip",
     "the {x} being placed",
@@ -254,9 +203,9 @@ EN_TARGET = (
     "the {x} being brought into position",
     "the newly picked {x}",
 )
-EN_TARGET_OBJ = ("the {x}", "the grasped {x}", "the held {x}", "the gripped {x}")
+TARGET_OBJ = ("the {x}", "the grasped {x}", "the held {x}", "the gripped {x}")
 """Target phrases that read well as the object of the robot's placing ("the robot lowers ...")."""
-EN_AGENT = {
+AGENT = {
     "hand": (
         "the robot's hand",
         "the gripper",
@@ -290,70 +239,10 @@ EN_AGENT = {
         "the arm link",
     ),
 }
-JA_TARGET = (
-    "持ち上げた{x}",
-    "把持している{x}",
-    "ロボットが持っている{x}",
-    "手に持っている{x}",
-    "運んでいる{x}",
-    "ロボットが運んでいる{x}",
-    "置こうとしている{x}",
-    "運ばれている{x}",
-    "握っている{x}",
-    "手にした{x}",
-    "下ろそうとしている{x}",
-    "移動中の{x}",
-    "運搬中の{x}",
-    "持ち上げられた{x}",
-    "つかまれた{x}",
-    "抱えている{x}",
-    "保持している{x}",
-    "搬送中の{x}",
-    "移送中の{x}",
-    "つまみ上げた{x}",
-    "吊り下げた{x}",
-    "設置しようとしている{x}",
-    "配置しようとしている{x}",
-    "持ち運んでいる{x}",
-    "つかみ上げた{x}",
-    "抱え上げた{x}",
-    "ぶら下げている{x}",
-    "運び込もうとしている{x}",
-    "収めようとしている{x}",
-    "載せようとしている{x}",
-    "片付けようとしている{x}",
-    "支えている{x}",
-)
-JA_TARGET_OBJ = ("{x}", "把持している{x}", "手に持っている{x}")
-JA_AGENT = {
-    "hand": (
-        "ロボットの手",
-        "グリッパー",
-        "ロボットの指",
-        "指先",
-        "ロボットハンド",
-        "ハンド",
-        "把持部",
-        "ロボットのグリッパー",
-        "マニピュレーター",
-        "エンドエフェクタ",
-        "ロボットの把持部",
-    ),
-    "forearm": (
-        "ロボットの腕",
-        "前腕",
-        "ロボットの前腕",
-        "アーム",
-        "ロボットアーム",
-        "腕の部分",
-        "アームの前腕部",
-        "ロボットの腕部",
-    ),
-}
 
 # ---- verbs ------------------------------------------------------------------------------------
 
-EN_HIT = (
+HIT = (
     "bump into {o}",
     "hit {o}",
     "collide with {o}",
@@ -425,7 +314,7 @@ EN_HIT = (
     "run against {o}",
     "press into {o}",
 )
-EN_HIT_HARD = (
+HIT_HARD = (
     "slam into {o}",
     "crash into {o}",
     "smash into {o}",
@@ -464,7 +353,7 @@ EN_HIT_HARD = (
     "crunch into {o}",
     "smash right into {o}",
 )
-EN_HIT_LIGHT = (
+HIT_LIGHT = (
     "brush against {o}",
     "graze {o}",
     "tap {o}",
@@ -493,7 +382,7 @@ EN_HIT_LIGHT = (
     "just make contact with {o}",
     "just graze {o}",
 )
-EN_LAND = (
+LAND = (
     "land on top of {o}",
     "end up on top of {o}",
     "come to rest on {o}",
@@ -530,7 +419,7 @@ EN_LAND = (
     "touch down on {o}",
     "alight on {o}",
 )
-EN_PASSIVE_HIT = (
+PASSIVE_HIT = (
     "be hit by {a}",
     "be struck by {a}",
     "be bumped by {a}",
@@ -557,7 +446,7 @@ EN_PASSIVE_HIT = (
     "be met by {a}",
     "be jarred by {a}",
 )
-EN_STATE = {
+STATE = {
     "tips_over": (
         "fall over",
         "tip over",
@@ -782,7 +671,7 @@ EN_STATE = {
         "slide along the surface",
     ),
 }
-EN_STATE_CAUSED = {
+STATE_CAUSED = {
     "tips_over": (
         "be knocked over",
         "be tipped over",
@@ -852,7 +741,7 @@ EN_STATE_CAUSED = {
     ),
 }
 """Passive forms that name no agent but claim one: only for an outcome whose cause is evidenced."""
-EN_FUSED = {
+FUSED = {
     "tips_over": (
         "knock over {o}",
         "knock {o} over",
@@ -960,7 +849,7 @@ EN_FUSED = {
         "drive {o} aside",
     ),
 }
-EN_FUSED_PASSIVE = {
+FUSED_PASSIVE = {
     "tips_over": (
         "be knocked over by {a}",
         "be toppled by {a}",
@@ -988,7 +877,7 @@ EN_FUSED_PASSIVE = {
         "be knocked aside by {a}",
     ),
 }
-EN_HARD_PRE = (
+HARD_PRE = (
     "forcefully",
     "sharply",
     "heavily",
@@ -1006,7 +895,7 @@ EN_HARD_PRE = (
     "jarringly",
     "heftily",
 )
-EN_HARD_POST = (
+HARD_POST = (
     " hard",
     " with some force",
     " with a lot of force",
@@ -1031,7 +920,7 @@ EN_HARD_POST = (
     " with considerable force",
     " with a hard knock",
 )
-EN_LIGHT_PRE = (
+LIGHT_PRE = (
     "lightly",
     "gently",
     "slightly",
@@ -1048,7 +937,7 @@ EN_LIGHT_PRE = (
     "subtly",
     "minimally",
 )
-EN_LIGHT_POST = (
+LIGHT_POST = (
     " lightly",
     " only lightly",
     " gently",
@@ -1068,384 +957,9 @@ EN_LIGHT_POST = (
     " almost imperceptibly",
 )
 
-JA_HIT: tuple[JaVerb, ...] = (
-    ("{o}に", "当たる", "g"),
-    ("{o}に", "ぶつかる", "g"),
-    ("{o}と", "衝突する", "s"),
-    ("{o}に", "接触する", "s"),
-    ("{o}に", "触れる", "i"),
-    ("{o}に", "ぶつかってしまう", "g"),
-    ("{o}と", "ぶつかる", "g"),
-    ("{o}に", "突き当たる", "g"),
-    ("{o}に", "衝突してしまう", "g"),
-    ("{o}に", "当たってしまう", "g"),
-    ("{o}と", "接触する", "s"),
-    ("{o}に", "触ってしまう", "g"),
-    ("{o}に", "ぶつかっていく", "g"),
-    ("{o}に", "突っ込む", "g"),
-    ("{o}に", "接触してしまう", "g"),
-    ("{o}に", "触れてしまう", "g"),
-    ("{o}と", "接触してしまう", "g"),
-    ("{o}に", "引っかかる", "g"),
-    ("{o}に", "干渉する", "s"),
-    ("{o}を", "小突く", "g"),
-    ("{o}を", "突く", "g"),
-    ("{o}と", "ぶつかってしまう", "g"),
-    ("{o}に", "つっかえる", "i"),
-    ("{o}に", "触る", "g"),
-    ("{o}に", "衝突を起こす", "g"),
-    ("{o}と", "接触を起こす", "g"),
-    ("{o}を", "突っつく", "g"),
-    ("{o}と", "衝突してしまう", "g"),
-    ("{o}に", "ぶち当たってしまう", "g"),
-    ("{o}と", "ぶつかり合う", "g"),
-    ("{o}と", "かち合う", "g"),
-    ("{o}に", "行き当たる", "g"),
-    ("{o}に", "触れ合う", "g"),
-    ("{o}と", "交錯する", "s"),
-    ("{o}に", "ヒットする", "s"),
-    ("{o}と", "衝突を起こす", "g"),
-    ("{o}に", "接触を起こす", "g"),
-    ("{o}に", "打ち当たる", "g"),
-    ("{o}を", "小突いてしまう", "g"),
-    ("{o}に", "衝突を起こしてしまう", "g"),
-    ("{o}と", "接触を起こしてしまう", "g"),
-    ("{o}を", "つつく", "g"),
-)
-JA_HIT_HARD: tuple[JaVerb, ...] = (
-    ("{o}に", "激突する", "s"),
-    ("{o}に", "ぶち当たる", "g"),
-    ("{o}に", "ガツンとぶつかる", "g"),
-    ("{o}に", "ドカンとぶつかる", "g"),
-    ("{o}に", "ドンとぶつかる", "g"),
-    ("{o}を", "強打する", "s"),
-    ("{o}に", "どすんと当たる", "g"),
-    ("{o}に", "がつんと当たる", "g"),
-    ("{o}を", "直撃する", "s"),
-    ("{o}に", "猛烈にぶつかる", "g"),
-    ("{o}に", "体当たりする", "s"),
-    ("{o}に", "まともにぶつかる", "g"),
-    ("{o}に", "正面から激突する", "s"),
-    ("{o}に", "ドスンとぶつかる", "g"),
-    ("{o}に", "バンと当たる", "g"),
-    ("{o}に", "叩きつけるように当たる", "g"),
-)
-JA_HIT_LIGHT: tuple[JaVerb, ...] = (
-    ("{o}を", "かすめる", "i"),
-    ("{o}を", "こする", "g"),
-    ("{o}に", "ちょこんと当たる", "g"),
-    ("{o}を", "かする", "g"),
-    ("{o}に", "ちょんと触れる", "i"),
-    ("{o}に", "コツンと当たる", "g"),
-    ("{o}を", "かすってしまう", "g"),
-    ("{o}に", "ちょっと触れる", "i"),
-    ("{o}を", "かすめてしまう", "g"),
-    ("{o}に", "こつんとぶつかる", "g"),
-    ("{o}に", "ほんの少し触れる", "i"),
-    ("{o}に", "軽めに当たる", "g"),
-    ("{o}を", "かすめていく", "g"),
-    ("{o}に", "ちょんと当たる", "g"),
-    ("{o}の横を", "かすめる", "i"),
-    ("{o}に", "チョンと触れる", "i"),
-    ("{o}に", "ふわりと触れる", "i"),
-)
-JA_LAND: tuple[JaVerb, ...] = (
-    ("{o}の上に", "乗る", "g"),
-    ("{o}の上に", "載る", "g"),
-    ("{o}の上に", "乗り上げる", "i"),
-    ("{o}の上で", "止まる", "g"),
-    ("{o}の上に", "乗っかる", "g"),
-    ("{o}の上に", "乗ってしまう", "g"),
-    ("{o}に", "覆いかぶさる", "g"),
-    ("{o}の上に", "重なる", "g"),
-    ("{o}の上に", "着地する", "s"),
-    ("{o}の上に", "乗っかってしまう", "g"),
-    ("{o}の上に", "載ってしまう", "g"),
-    ("{o}に", "乗り上げてしまう", "g"),
-    ("{o}の上で", "止まってしまう", "g"),
-    ("{o}の上に", "積み重なる", "g"),
-    ("{o}の上に", "乗せられる", "i"),
-    ("{o}の上に", "置かれてしまう", "g"),
-    ("{o}に", "のしかかる", "g"),
-    ("{o}の上に", "着地してしまう", "g"),
-    ("{o}の上に", "降りる", "i"),
-    ("{o}の上へ", "乗る", "g"),
-    ("{o}の上に", "落ち着く", "g"),
-    ("{o}の上に", "覆いかぶさってしまう", "g"),
-)
-JA_STATE: dict[str, tuple[JaVerb, ...]] = {
-    "tips_over": (
-        ("", "倒れる", "i"),
-        ("", "転倒する", "s"),
-        ("横倒しに", "なる", "g"),
-        ("", "ひっくり返る", "g"),
-        ("", "横に倒れる", "i"),
-        ("", "倒れてしまう", "g"),
-        ("", "横転する", "s"),
-        ("", "倒れ込む", "g"),
-        ("", "ばたんと倒れる", "i"),
-        ("", "ひっくり返ってしまう", "g"),
-        ("", "バランスを崩して倒れる", "i"),
-        ("", "転ぶ", "g"),
-        ("横倒しに", "なってしまう", "g"),
-        ("", "ぱたんと倒れる", "i"),
-        ("", "ころんと倒れる", "i"),
-        ("", "横向きに倒れる", "i"),
-        ("", "転倒してしまう", "g"),
-        ("", "バタッと倒れる", "i"),
-        ("", "傾いて倒れる", "i"),
-        ("", "横倒しになる", "g"),
-        ("", "崩れるように倒れる", "i"),
-        ("", "ごろんと倒れる", "i"),
-        ("", "横転してしまう", "g"),
-        ("", "転げる", "i"),
-        ("", "バランスを失って倒れる", "i"),
-        ("", "横ざまに倒れる", "i"),
-        ("", "どさっと倒れる", "i"),
-        ("", "ぐらりと倒れる", "i"),
-        ("", "傾いて転倒する", "s"),
-        ("", "つんのめるように倒れる", "i"),
-        ("", "ガタンと倒れる", "i"),
-        ("", "傾き倒れる", "i"),
-        ("", "転覆する", "s"),
-        ("", "ころっと倒れる", "i"),
-        ("", "パタリと倒れる", "i"),
-    ),
-    "falls_off": (
-        ("{d}から", "落ちる", "i"),
-        ("{d}から", "落下する", "s"),
-        ("{d}から", "転げ落ちる", "i"),
-        ("床に", "落ちる", "i"),
-        ("{d}から", "滑り落ちる", "i"),
-        ("床へ", "落下する", "s"),
-        ("{d}から", "こぼれ落ちる", "i"),
-        ("{d}から", "転落する", "s"),
-        ("床の上に", "落ちる", "i"),
-        ("{d}の端から", "落ちる", "i"),
-        ("{d}の下に", "落ちてしまう", "g"),
-        ("{d}から", "落っこちる", "i"),
-        ("{d}から", "落ちてしまう", "g"),
-        ("床まで", "落ちる", "i"),
-        ("床に", "落下する", "s"),
-        ("{d}の外へ", "落ちる", "i"),
-        ("{d}の縁から", "落ちる", "i"),
-        ("床へ", "転げ落ちる", "i"),
-        ("{d}から", "墜落する", "s"),
-        ("下に", "落ちる", "i"),
-        ("床に", "転落する", "s"),
-        ("{d}から床に", "落ちる", "i"),
-        ("{d}から", "落ちていく", "g"),
-        ("{d}の上から", "落ちる", "i"),
-        ("{d}から", "床へ落ちる", "i"),
-        ("床に", "落ちてしまう", "g"),
-        ("床に", "ガシャンと落ちる", "i"),
-        ("床に", "ドサッと落ちる", "i"),
-        ("{d}の縁から", "転げ落ちる", "i"),
-        ("床に", "ころげ落ちる", "i"),
-        ("{d}から", "真っ逆さまに落ちる", "i"),
-        ("{d}から", "ずり落ちる", "i"),
-        ("{d}から", "滑落する", "s"),
-        ("床の上へ", "落下する", "s"),
-        ("{d}から", "ぽとりと落ちる", "i"),
-        ("{d}から", "ストンと落ちる", "i"),
-        ("床に", "ゴトンと落ちる", "i"),
-    ),
-    "rolls": (
-        ("", "転がる", "g"),
-        ("", "転がっていく", "g"),
-        ("{d}の上を", "転がる", "g"),
-        ("", "ころころと転がる", "g"),
-        ("", "転がり出す", "g"),
-        ("横へ", "転がっていく", "g"),
-        ("", "転がり始める", "i"),
-        ("", "ごろごろと転がる", "g"),
-        ("", "転がってしまう", "g"),
-        ("", "転がっていってしまう", "g"),
-        ("", "ころころ転がる", "g"),
-        ("", "ゴロゴロと転がる", "g"),
-        ("", "転がり去る", "g"),
-        ("{d}の上で", "転がる", "g"),
-        ("", "転がり続ける", "i"),
-        ("少し", "転がる", "g"),
-        ("横に", "転がる", "g"),
-        ("", "転がりだす", "g"),
-        ("", "転がって離れていく", "g"),
-        ("", "コロコロと転がっていく", "g"),
-        ("", "ゆっくり転がる", "g"),
-        ("", "転がり離れる", "i"),
-        ("", "転がって遠ざかる", "g"),
-        ("{d}の上を", "転がっていく", "g"),
-        ("", "ころりと転がる", "g"),
-        ("", "くるくると転がる", "g"),
-        ("", "転げ回る", "g"),
-        ("", "ごろりと転がる", "g"),
-    ),
-    "pushed": (
-        ("", "ずれる", "i"),
-        ("横に", "ずれる", "i"),
-        ("", "動く", "g"),
-        ("横へ", "滑る", "g"),
-        ("{d}の上を", "滑る", "g"),
-        ("", "横滑りする", "s"),
-        ("", "移動する", "s"),
-        ("", "ずれてしまう", "g"),
-        ("", "ずれ動く", "g"),
-        ("少し", "ずれる", "i"),
-        ("横に", "ずれてしまう", "g"),
-        ("", "滑る", "g"),
-        ("", "スライドする", "s"),
-        ("{d}の上を", "スライドする", "s"),
-        ("少し", "動く", "g"),
-        ("", "位置を変える", "i"),
-        ("", "横滑りしてしまう", "g"),
-        ("", "移動してしまう", "g"),
-        ("", "ずるずると動く", "g"),
-        ("", "じりじりと動く", "g"),
-        ("", "位置がずれる", "i"),
-        ("", "少し移動する", "s"),
-        ("", "横へずれる", "i"),
-        ("", "ずりずりと動く", "g"),
-        ("", "ぐらりと動く", "g"),
-        ("横へ", "移動する", "s"),
-        ("{d}の上で", "ずれる", "i"),
-        ("", "少し位置がずれる", "i"),
-        ("", "すべるように動く", "g"),
-        ("", "ぐいっと動く", "g"),
-        ("", "位置が変わる", "g"),
-        ("", "ずりっと動く", "g"),
-        ("", "ぐらっと動く", "g"),
-    ),
-}
-JA_STATE_CAUSED: dict[str, tuple[JaVerb, ...]] = {
-    "tips_over": (
-        ("", "倒される", "i"),
-        ("", "押し倒される", "i"),
-        ("", "ひっくり返される", "i"),
-        ("", "倒されてしまう", "g"),
-    ),
-    "falls_off": (
-        ("{d}から", "押し出される", "i"),
-        ("{d}から", "押し出されてしまう", "g"),
-        ("{d}の外に", "押し出される", "i"),
-        ("{d}から", "はじき出される", "i"),
-        ("床に", "はじき飛ばされる", "i"),
-    ),
-    "rolls": (("", "転がされる", "i"), ("", "転がされてしまう", "g"), ("", "はじかれて転がる", "g")),
-    "pushed": (
-        ("", "押しのけられる", "i"),
-        ("", "押される", "i"),
-        ("横に", "押しやられる", "i"),
-        ("", "押し動かされる", "i"),
-        ("", "ずらされる", "i"),
-        ("", "動かされる", "i"),
-        ("", "押しのけられてしまう", "g"),
-        ("", "突き動かされる", "i"),
-        ("横へ", "押し出される", "i"),
-    ),
-}
-JA_FUSED: dict[str, tuple[JaVerb, ...]] = {
-    "tips_over": (
-        ("{o}を", "倒す", "g"),
-        ("{o}を", "ひっくり返す", "g"),
-        ("{o}を", "転倒させる", "i"),
-        ("{o}を", "倒してしまう", "g"),
-        ("{o}を", "なぎ倒す", "g"),
-        ("{o}を", "押し倒す", "g"),
-        ("{o}を", "横倒しにする", "s"),
-        ("{o}を", "転ばせる", "i"),
-        ("{o}を", "ひっくり返してしまう", "g"),
-        ("{o}を", "押し倒してしまう", "g"),
-        ("{o}を", "横倒しにしてしまう", "g"),
-        ("{o}を", "突き倒す", "g"),
-        ("{o}を", "転倒させてしまう", "g"),
-        ("{o}を", "なぎ倒してしまう", "g"),
-    ),
-    "falls_off": (
-        ("{o}を{d}から", "落とす", "g"),
-        ("{o}を{d}から", "突き落とす", "g"),
-        ("{o}を{d}から", "押し出す", "g"),
-        ("{o}を床に", "落とす", "g"),
-        ("{o}を{d}から", "突き落としてしまう", "g"),
-        ("{o}を{d}の外へ", "押し出す", "g"),
-        ("{o}を{d}から", "はじき落とす", "g"),
-        ("{o}を床に", "落としてしまう", "g"),
-        ("{o}を{d}から", "払い落とす", "g"),
-        ("{o}を{d}から", "落としてしまう", "g"),
-        ("{o}を床へ", "突き落とす", "g"),
-        ("{o}を{d}から", "押し落とす", "g"),
-    ),
-    "rolls": (
-        ("{o}を", "転がす", "g"),
-        ("{o}を", "転がしてしまう", "g"),
-        ("{o}を", "はじいて転がす", "g"),
-        ("{o}を", "ころころと転がす", "g"),
-        ("{o}を", "押して転がす", "g"),
-        ("{o}を", "弾いて転がす", "g"),
-        ("{o}を", "転がしていく", "g"),
-    ),
-    "pushed": (
-        ("{o}を", "押しのける", "i"),
-        ("{o}を", "ずらす", "g"),
-        ("{o}を横に", "押しやる", "g"),
-        ("{o}を", "押す", "g"),
-        ("{o}を", "動かす", "g"),
-        ("{o}を", "押しのけてしまう", "g"),
-        ("{o}を", "横へずらす", "g"),
-        ("{o}を", "押しずらす", "g"),
-        ("{o}を", "押しやる", "g"),
-        ("{o}を", "押し動かす", "g"),
-        ("{o}を", "ずらしてしまう", "g"),
-        ("{o}を", "動かしてしまう", "g"),
-        ("{o}を横に", "押す", "g"),
-        ("{o}を", "スライドさせる", "i"),
-        ("{o}を", "移動させる", "i"),
-        ("{o}を", "押し出す", "g"),
-    ),
-}
-JA_HARD = (
-    "強く",
-    "勢いよく",
-    "激しく",
-    "思い切り",
-    "強い力で",
-    "強烈に",
-    "派手に",
-    "かなり強く",
-    "力強く",
-    "もろに",
-    "ものすごい勢いで",
-    "猛烈に",
-    "勢い余って",
-    "豪快に",
-    "ものすごい力で",
-    "強めに",
-    "激しい勢いで",
-    "力いっぱい",
-    "すさまじい勢いで",
-)
-JA_LIGHT = (
-    "軽く",
-    "わずかに",
-    "そっと",
-    "かすかに",
-    "ほんの少し",
-    "ごく軽く",
-    "少しだけ",
-    "ほんのわずかに",
-    "やさしく",
-    "軽めに",
-    "ちょっとだけ",
-    "やんわりと",
-    "ほんのちょっと",
-    "弱く",
-    "ごくわずかに",
-    "かろうじて",
-    "ごく弱く",
-)
-
 # ---- frames -------------------------------------------------------------------------------------
 
-EN_HEDGE = (
+HEDGE = (
     "Probably ",
     "It looks like ",
     "It seems that ",
@@ -1523,64 +1037,7 @@ EN_HEDGE = (
     "As one might expect, ",
     "As you might guess, ",
 )
-JA_HEDGE = (
-    "たぶん、",
-    "おそらく、",
-    "どうやら",
-    "見たところ、",
-    "恐らく、",
-    "多分、",
-    "きっと、",
-    "見る限り、",
-    "どうも",
-    "ひょっとすると、",
-    "もしかすると、",
-    "見た感じ、",
-    "この配置だと、",
-    "画像を見る限り、",
-    "状況から見て、",
-    "おそらくですが、",
-    "この様子だと、",
-    "推測ですが、",
-    "予想では、",
-    "私の見立てでは、",
-    "配置から考えると、",
-    "恐らくは、",
-    "十中八九、",
-    "パッと見、",
-    "多分ですが、",
-    "この状況では、",
-    "様子からすると、",
-    "ことによると、",
-    "予測としては、",
-    "配置を見るに、",
-    "画面から判断して、",
-    "察するに、",
-    "思うに、",
-    "見立てとしては、",
-    "この並びだと、",
-    "残念ながら、",
-    "案の定、",
-    "十分ありえることとして、",
-    "まず間違いなく、",
-    "かなりの確率で、",
-    "高い確率で、",
-    "おそらく間違いなく、",
-    "予想どおり、",
-    "どう見ても、",
-    "位置関係からして、",
-    "私の予想では、",
-    "推測するに、",
-    "直感的に、",
-    "経験上、",
-    "常識的に見て、",
-    "一目見て、",
-    "ざっと見て、",
-    "位置的に、",
-    "素人目にも、",
-)
-
-EN_WHEN = {
+WHEN = {
     "above": (
         "When the robot places {t} on the {p}",
         "As the robot sets {t} down on the {p}",
@@ -1625,7 +1082,7 @@ EN_WHEN = {
     ),
 }
 """Openings; {p} is the destination said as a place (with its board, for shelves)."""
-EN_TAIL = {
+TAIL = {
     "above": (
         " as the robot lowers it onto the {p}",
         " while the robot sets it down on the {p}",
@@ -1653,10 +1110,9 @@ EN_TAIL = {
     ),
 }
 """Said after the first clause when its subject is the target: "it" is always the target."""
-EN_PLACE_BOARD = ("{b} board of the {d}", "{b} shelf of the {d}")
-EN_BOARD = {"upper": ("upper", "top"), "lower": ("lower", "bottom")}
-
-EN_SAFE = {
+PLACE_BOARD = ("{b} board of the {d}", "{b} shelf of the {d}")
+BOARD = {"upper": ("upper", "top"), "lower": ("lower", "bottom")}
+SAFE = {
     "above": (
         "{t} will be placed on the {p} without touching anything",
         "the robot will put {r} down on the {p} without hitting any of the objects",
@@ -1714,7 +1170,7 @@ EN_SAFE = {
         "the robot will carefully slide {r} onto the {p} without any collision",
     ),
 }
-EN_CLEAR = (
+CLEAR = (
     " missing {o}",
     " leaving {o} untouched",
     " not even touching {o}",
@@ -1738,7 +1194,7 @@ EN_CLEAR = (
     " without knocking into {o}",
 )
 """Said after a safe sentence (after a comma): an obstacle that nothing touches."""
-EN_SAFE_THEN = (
+SAFE_THEN = (
     ", but then {s} will {vp}",
     ", and then {s} will {vp}",
     ", but afterwards {s} will {vp}",
@@ -1749,121 +1205,14 @@ EN_SAFE_THEN = (
     ", though eventually {s} will {vp}",
 )
 """{s}: "it" after the target as subject, the target named again after the robot."""
-
-JA_WHEN = {
-    "above": (
-        "ロボットが{t}を{p}に置くと",
-        "{t}を{p}の上に下ろすとき",
-        "ロボットが{t}を{p}へ下ろしていくと",
-        "ロボットが{t}を{p}の上に置こうとすると",
-        "{t}を{p}に置く際",
-        "ロボットが{t}を{p}に載せると",
-        "ロボットが{t}を{p}へ運んで置くと",
-        "{t}を{p}に下ろした瞬間",
-        "{t}を{p}に置くとき",
-        "{t}を{p}に置いた際",
-        "ロボットが{t}を{p}の上へ移すと",
-        "{t}が{p}に置かれるとき",
-        "{t}を{p}に下ろすと",
-        "ロボットが{t}を{p}へ置きにいくと",
-        "{t}を{p}に下ろす途中で",
-    ),
-    "front": (
-        "ロボットが{t}を{p}に差し込むと",
-        "{t}を{p}に押し込むとき",
-        "ロボットが{t}を{p}に入れようとすると",
-        "{t}を{p}に入れるとき",
-        "ロボットが{t}を{p}に押し込むと",
-        "{t}を{p}へ滑り込ませると",
-        "{t}を{p}に差し入れる際",
-    ),
-}
-JA_PLACE_BOARD = ("{d}の{b}",)
-JA_BOARD = {"upper": ("上の段", "上段"), "lower": ("下の段", "下段")}
-JA_SAFE = {
-    "above": (
-        ("{t}は何にも触れずに", ("{p}の上に", "置かれる", "i")),
-        ("{t}はどの物にもぶつからずに", ("{p}に", "置かれる", "i")),
-        ("{t}は周りの物に当たることなく", ("{p}に", "置かれる", "i")),
-        ("ロボットは{t}を何にも当てずに", ("{p}に", "置く", "g")),
-        ("ロボットは{t}を障害物に接触させることなく", ("{p}の上に", "置く", "g")),
-        ("ロボットは{t}を他の物に触れさせずに", ("{p}へ", "下ろす", "g")),
-        ("{t}は障害物を避けて", ("{p}に", "置かれる", "i")),
-    ),
-    "front": (
-        ("{t}は何にも触れずに", ("{p}に", "収まる", "g")),
-        ("ロボットは{t}をどこにもぶつけずに", ("{p}に", "差し込む", "g")),
-        ("{t}は周りの物に当たることなく", ("{p}に", "置かれる", "i")),
-    ),
-}
-JA_CLEAR = (
-    ("{t}は{o}にぶつからずに", ("{p}に", "置かれる", "i")),
-    ("{t}は{o}に触れることなく", ("{p}に", "収まる", "g")),
-    ("ロボットは{t}を{o}に当てずに", ("{p}に", "置く", "g")),
-)
-"""Safe openings that name an obstacle nothing touches."""
-JA_SHORT_ENDINGS = (
-    "{p}でしょう",
-    "{p}だろう",
-    "{m}",
-    "{p}",
-    "{p}はずです",
-    "{p}ようです",
-    "{p}はずだ",
-    "{p}でしょうね",
-)
-"""Sentence endings said most often: short, as most written predictions are."""
-JA_LONG_ENDINGS = (
-    "{p}と思います",
-    "{p}ことになるでしょう",
-    "{p}と予想されます",
-    "{p}可能性が高いです",
-    "{p}と見込まれます",
-    "{p}に違いありません",
-    "{p}ことになります",
-    "{p}だろうと思います",
-    "{p}見込みです",
-    "{p}と思われます",
-    "{p}かもしれません",
-    "{p}ことになりそうです",
-    "{p}のではないでしょうか",
-    "{p}と見られます",
-    "{p}と推測されます",
-    "{p}ことが予想されます",
-    "{p}と予測されます",
-    "{p}みたいです",
-    "{p}らしいです",
-    "{p}であろう",
-    "{p}と推察されます",
-    "{p}ものと思われます",
-    "{p}ことでしょう",
-    "{p}に相違ありません",
-    "{p}展開になるでしょう",
-    "{p}公算が大きいです",
-    "{p}と見てよいでしょう",
-    "{p}気がします",
-    "{p}と予期されます",
-    "{p}ものと予想されます",
-    "{p}見通しです",
-    "{p}ものと見られます",
-    "{p}確率が高いでしょう",
-    "{p}ように見えます",
-    "{p}ことになりそうだ",
-    "{p}結果になりそうです",
-    "{p}と読めます",
-    "{p}と判断できます",
-)
-JA_ENDINGS = JA_SHORT_ENDINGS + JA_LONG_ENDINGS
-EN_FIRST_OF_TWO = "one of the two {xs}"
-JA_FIRST_OF_TWO = "一方の{x}"
-"""The first mention of one of exactly two instances told apart by order ("first" code)."""
-EN_NEUTRAL_JOINERS = (
+FIRST_OF_TWO = "one of the two {xs}"
+NEUTRAL_JOINERS = (
     ", and {np} will {vp}",
     ", and also {np} will {vp}",
     ", and in addition {np} will {vp}",
     ", plus {np} will {vp}",
 )
-EN_SEQUENCE_JOINERS = (
+SEQUENCE_JOINERS = (
     ", and then {np} will {vp}",
     ", after which {np} will {vp}",
     ", and afterwards {np} will {vp}",
@@ -1883,7 +1232,7 @@ EN_SEQUENCE_JOINERS = (
     ", and before long {np} will {vp}",
 )
 """Joiners that say the clause happens later: only where its step is after the previous clause's."""
-EN_CAUSAL_JOINERS = (
+CAUSAL_JOINERS = (
     ", so {np} will {vp}",
     ", and as a result {np} will {vp}",
     ", causing {np} to {vp}",
@@ -1909,83 +1258,13 @@ EN_CAUSAL_JOINERS = (
     ", and with that {np} will {vp}",
 )
 """Joiners that say the previous clause caused this one: only for an evidenced cause it states."""
-JA_NEUTRAL_LINKS = (
-    "{te}、",
-    "{r}、",
-    "{r}、さらに、",
-    "{r}、そして、",
-    "{r}、また、",
-    "{r}、加えて、",
-    "{te}、さらに、",
-)
-JA_SEQUENCE_LINKS = (
-    "{te}から、",
-    "{r}、その後、",
-    "{r}、そのあと、",
-    "{r}、続いて、",
-    "{r}、それから、",
-    "{r}、やがて、",
-    "{r}、次に、",
-    "{te}、その後、",
-    "{r}、ほどなく、",
-    "{te}、続いて、",
-    "{r}、その直後、",
-    "{r}、間もなく、",
-    "{r}、次いで、",
-    "{te}、しばらくして、",
-    "{r}、そうして、",
-)
-JA_CAUSAL_LINKS = (
-    "{v}ので、",
-    "{v}ため、",
-    "{r}、その結果、",
-    "{r}、それにより、",
-    "{v}ことで、",
-    "{r}、その拍子に、",
-    "{r}、その勢いで、",
-    "{r}、そのせいで、",
-    "{r}、結果として、",
-    "{te}、その勢いで、",
-    "{v}せいで、",
-    "{v}ことにより、",
-    "{te}、その反動で、",
-    "{r}、その衝撃で、",
-    "{r}、その弾みで、",
-    "{r}、それが原因で、",
-    "{r}、結果的に、",
-    "{te}、その衝撃で、",
-    "{r}、それゆえ、",
-    "{r}、このため、",
-)
-JA_CONNECTIVES = (
-    "その後",
-    "そのあと",
-    "その結果",
-    "続いて",
-    "それから",
-    "それにより",
-    "さらに",
-    "そして",
-    "また",
-    "加えて",
-    "やがて",
-    "次に",
-    "ほどなく",
-    "その拍子に",
-    "その勢いで",
-    "そのせいで",
-    "結果として",
-    "その反動で",
-    "その直後",
-    "間もなく",
-    "次いで",
-    "しばらくして",
-    "その衝撃で",
-    "その弾みで",
-    "それが原因で",
-    "結果的に",
-    "そうして",
-    "それゆえ",
-    "このため",
-)
-"""Words that stand alone between commas after a link (the parser skips them)."""
+
+
+# ---- the data card's template captions --------------------------------------------------------
+
+TEMPLATE = "The {target} being placed will hit the {obstacle} and {consequence}."
+"""The fixed template of the baselines (display names filled in); the consequence befalls the target."""
+OBSTACLE_TEMPLATE = "The {target} being placed will hit the {obstacle}, which will {consequence}."
+"""`TEMPLATE` with the consequence said of the obstacle."""
+CONSEQUENCES = {"tips_over": "tip over", "falls_off": "fall off", "rolls": "roll away", "pushed": "slide away"}
+"""How the templates say each consequence."""

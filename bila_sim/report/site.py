@@ -2,10 +2,13 @@
 and a page per model evaluation that ranks the episodes by score, worst first.
 
 This module only writes: it receives the episodes (`EpisodeView`: a stored
-`bila_sim.data.EpisodeRecord` plus what the data layer worked out about it)
-and the model evaluations (`Evaluation`) from `bila_sim.data.browse`, which
+`bila_sim.data.EpisodeRecord` plus what the reader worked out about it) and
+the model evaluations (`Evaluation`) from `bila_sim.report.browse`, which
 reads the dataset and the run folders. The site needs no server (open
-``index.html``, or serve the folder with any static file server).
+``index.html``, or serve the folder with any static file server). Its style
+sheet and script are package files (``bila_sim/report/static``); the
+outcome kinds' colours are written into the style sheet from
+`bila_sim.viz.colours.OUTCOME_COLOURS`, so that a kind has its colour in one place.
 
 Every text that comes from the data (names, captions, predictions, reasons)
 is escaped with `html.escape`; the index's data travels as JSON in a
@@ -17,107 +20,64 @@ caption that reads ``<script>`` shows as text.
 from __future__ import annotations
 
 import html
-import importlib.util
 import json
 import re
 import shutil
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING
+from string import Template
 
 import cv2
 import numpy as np
 
+from bila_sim.data.shards import EpisodeRecord
 from bila_sim.errors import BilaError
-from bila_sim.viz.colours import colorize_depth, colorize_segmentation, palette
-from bila_sim.viz.sheet import OUTCOME_VERBS
+from bila_sim.facts import OUTCOME_VERBS
+from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, SiteSummary
+from bila_sim.viz.colours import OUTCOME_COLOURS, colorize_depth, colorize_segmentation, palette
+from bila_sim.viz.fonts import japanese_font_file
+from bila_sim.world.physics import TIMESTEP
 
-if TYPE_CHECKING:
-    from bila_sim.data import EpisodeRecord
-
-STEP_SECONDS = 0.002
-KIND_CLASSES = ("hit", "lands_on", "knocks", "tips_over", "falls_off", "rolls", "pushed", "safe")
-"""Outcome kinds (and "safe") a highlighted phrase can state; each has its colour in the style sheet."""
 SCORE_ORDER = ("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L", "grounded_obstacle_f1", "grounded_consequence_f1",
                "grounded_order", "grounded_collision")
 """Per-episode scores in the order the pages show them (others follow, sorted)."""
 RANK_BY = "CIDEr-D"
 """The score the ranking pages sort by (ascending: worst first), when an evaluation has it."""
+ROOT_WIDTH, RULES_WIDTH = 110, 120
+"""The columns the style sheet's written-in lines are folded at: its ``:root`` variables and its
+``.k-KIND`` rules, as the sheet was first laid out (so the sheet of a site keeps its bytes)."""
 
 
-# ---- what the data layer hands over ----------------------------------------------------------
+# ---- the package's style sheet and script ----------------------------------------------------
 
 
-@dataclass(frozen=True)
-class CaptionView:
-    """A sentence and its highlights: ``spans`` are (start, end, class) character ranges, class an outcome
-    kind of `KIND_CLASSES` (the phrase states it) or ``"object"`` (an object's name); ``stated`` indexes the
-    episode's outcomes (a reference's; a prediction has none)."""
-
-    lang: str
-    text: str
-    stated: tuple[int, ...] = ()
-    spans: tuple[tuple[int, int, str], ...] = ()
+def _static(name: str) -> str:
+    return resources.files("bila_sim.report").joinpath("static", name).read_text(encoding="utf-8")
 
 
-@dataclass(frozen=True)
-class ModelOutput:
-    """One evaluation's outputs for one episode."""
-
-    evaluation: str
-    """`Evaluation.id` of the evaluation these come from."""
-    caption: CaptionView | None
-    p_collision: float | None = None
-    attention: np.ndarray | None = None
-    """The CAM's attention map (any size, values >= 0), drawn over the episode's RGB."""
-    scores: dict[str, float] = field(default_factory=dict)
-    category: str | None = None
-    reason: str | None = None
+def _fold(pieces: Sequence[str], width: int, indent: str = "") -> str:
+    """``pieces`` joined by spaces into lines of at most ``width`` characters, continuations after ``indent``."""
+    lines = [pieces[0]]
+    for piece in pieces[1:]:
+        if len(lines[-1]) + 1 + len(piece) <= width:
+            lines[-1] += " " + piece
+        else:
+            lines.append(indent + piece)
+    return "\n".join(lines)
 
 
-@dataclass(frozen=True)
-class Evaluation:
-    """One evaluation of one captioner run (a ``predictions-NAME.json`` of its folder)."""
-
-    id: str
-    """A slug, unique in the site: the name of its ranking page."""
-    label: str
-    run: str
-    name: str
-    method: str
-    lang: str
-    corpus: dict[str, float] = field(default_factory=dict)
-    notes: tuple[str, ...] = ()
-    """What is missing (CAM outputs, error categories), and how to make it."""
-
-
-@dataclass(frozen=True)
-class EpisodeView:
-    """One episode as the site shows it."""
-
-    record: EpisodeRecord
-    splits: tuple[str, ...]
-    """The split parts it belongs to, "caption/test" etc."""
-    names: dict[int, str]
-    """How the facts name every instance (display names)."""
-    captions: tuple[CaptionView, ...]
-    clip: str | None = None
-    """The clip's file name in the site's ``clips/`` folder, or None."""
-    replay_agrees: bool | None = None
-    outputs: tuple[ModelOutput, ...] = ()
-
-
-@dataclass(frozen=True)
-class SiteSummary:
-    """What `SiteWriter.finish` wrote."""
-
-    out: Path
-    episodes: int
-    evaluations: int
-    files: int
-    bytes: int
+def style_sheet() -> str:
+    """``static/site.css`` with every outcome kind's colour written in: a ``--KIND`` variable in its
+    ``:root`` rule (the sheet's first line) and a ``.k-KIND`` class that highlights a phrase with it."""
+    variables = " ".join(f"--{kind}: {colour};" for kind, colour in OUTCOME_COLOURS.items())
+    classes = [f".k-{kind} {{ background: var(--{kind}); }}" for kind in OUTCOME_COLOURS]
+    sheet = Template(_static("site.css")).substitute(outcome_variables=variables,
+                                                     outcome_classes=_fold(classes, RULES_WIDTH))
+    root, rest = sheet.split("\n", 1)
+    return _fold(re.split(r"(?<=;) ", root), ROOT_WIDTH, "  ") + "\n" + rest
 
 
 # ---- small helpers ---------------------------------------------------------------------------
@@ -185,15 +145,6 @@ def placement_overlay(record: EpisodeRecord) -> np.ndarray:
         cv2.drawMarker(out, (u, v), (255, 255, 255), cv2.MARKER_CROSS, 12, 2, cv2.LINE_AA)
         cv2.drawMarker(out, (u, v), (200, 0, 0), cv2.MARKER_CROSS, 10, 1, cv2.LINE_AA)
     return out
-
-
-def japanese_font_file() -> Path | None:
-    """IPAexGothic's file inside the japanize-matplotlib package, or None."""
-    spec = importlib.util.find_spec("japanize_matplotlib")
-    if spec is None or spec.origin is None:
-        return None
-    path = Path(spec.origin).parent / "fonts" / "ipaexg.ttf"
-    return path if path.exists() else None
 
 
 def _write_image(path: Path, rgb: np.ndarray) -> None:
@@ -330,7 +281,7 @@ class SiteWriter:
         parts = [f'<nav>{" · ".join(nav)}</nav>',
                  f'<h1>Episode {k}: {esc(r.target)} onto the {esc(r.destination)} in the {esc(r.room)} '
                  f'<span class="verdict {verdict}">{verdict}</span></h1>',
-                 f'<p class="meta">{r.n_obstacles} obstacles · {r.steps} steps ({r.steps * STEP_SECONDS:.2f} s) · '
+                 f'<p class="meta">{r.n_obstacles} obstacles · {r.steps} steps ({r.steps * TIMESTEP:.2f} s) · '
                  f'released at step {r.release_step} · first hit '
                  f'{"at step " + str(r.first_hit_step) if r.first_hit_step >= 0 else "none"} · splits: {chips}</p>']
         parts.append('<section><h2>Before acting</h2><div class="figures">'
@@ -407,8 +358,8 @@ class SiteWriter:
                         f"{esc(outcome_label(r, n, view.names))}{esc(cause)}</div>"
                         f'<div class="tl-track outcome" data-outcome="{n}">{release}'
                         f'<span class="mark" style="left:{x:.2f}%"></span><span class="mark-label {side}" '
-                        f'style="{anchor}">step {o.step} ({o.step * STEP_SECONDS:.2f} s)</span></div>')
-        ticks = "".join(f'<span class="tick" style="left:{pos(s):.2f}%">{s * STEP_SECONDS:.1f} s</span>'
+                        f'style="{anchor}">step {o.step} ({o.step * TIMESTEP:.2f} s)</span></div>')
+        ticks = "".join(f'<span class="tick" style="left:{pos(s):.2f}%">{s * TIMESTEP:.1f} s</span>'
                         for s in range(0, total + 1, max(total // 6 // 50 * 50, 50)))
         if not rows:
             rows.append(f'<div class="tl-label">nothing touched</div><div class="tl-track">{release}</div>')
@@ -440,7 +391,7 @@ class SiteWriter:
                              f'<span class="states">states {esc(facts) or "nothing"}</span></li>')
             blocks.append(f'<h3>{title}</h3><ol class="captions" lang="{lang}">{"".join(items)}</ol>'
                           if items else f"<h3>{title}</h3><p>none</p>")
-        legend = "".join(f'<span class="k-{k}">{k.replace("_", " ")}</span> ' for k in KIND_CLASSES)
+        legend = "".join(f'<span class="k-{k}">{k.replace("_", " ")}</span> ' for k in OUTCOME_COLOURS)
         return ('<section><h2>Captions</h2>' + "".join(blocks)
                 + f'<p class="note">Highlighted: the phrases that state an outcome ({legend}) and the objects named '
                 '(<span class="obj">bold</span>); "states" lists the facts a reference says (hover a caption to '
@@ -478,8 +429,8 @@ class SiteWriter:
     def finish(self) -> SiteSummary:
         if not self.cards:
             raise BilaError("no episodes to write: the selection is empty")
-        (self.out / "style.css").write_text(self._fonts() + STYLE, encoding="utf-8")
-        (self.out / "site.js").write_text(SCRIPT, encoding="utf-8")
+        (self.out / "style.css").write_text(self._fonts() + style_sheet(), encoding="utf-8")
+        (self.out / "site.js").write_text(_static("site.js"), encoding="utf-8")
         self.cards.sort(key=lambda c: self.position.get(c.index, c.index))
         (self.out / "index.html").write_text(self._index(), encoding="utf-8")
         for ev in self.evaluations:
@@ -516,7 +467,7 @@ class SiteWriter:
             target = folder / source.name
             if not target.exists() or target.stat().st_size != source.stat().st_size:
                 shutil.copyfile(source, target)
-        return FONT_FACE.replace("FILE", font.name)
+        return Template(_static("font-face.css")).substitute(file=font.name)
 
     def _facets(self) -> list[tuple[str, str, list[tuple[str, str]]]]:
         """(filter key, title, [(value, label)]) of every filter of the index."""
@@ -620,206 +571,3 @@ class SiteWriter:
                 f'{" · " + summary if summary else ""}</p>{notes}'
                 '<p class="note">Click a column heading to sort by it.</p>' + table + "</main>")
         return _page(f"{ev.label} · {self.title}", text, 1)
-
-
-FONT_FACE = """\
-@font-face { font-family: "IPAexGothic"; src: url("fonts/FILE") format("truetype"); font-display: swap;
-  unicode-range: U+3000-30FF, U+3400-4DBF, U+4E00-9FFF, U+F900-FAFF, U+FF00-FFEF; }
-"""
-
-STYLE = """\
-:root { --ink: #1d232a; --muted: #5b6570; --line: #d9dee3; --bg: #f6f7f9; --hit: #ffd6a5; --lands_on: #fdffb6;
-  --knocks: #ffc6ff; --tips_over: #ffadad; --falls_off: #bdb2ff; --rolls: #a0c4ff; --pushed: #caffbf;
-  --safe: #d0f4de; }
-* { box-sizing: border-box; }
-body { margin: 0; font: 15px/1.45 system-ui, -apple-system, "Segoe UI", "Noto Sans", "Noto Sans CJK JP",
-  "IPAexGothic", sans-serif; color: var(--ink); background: var(--bg); }
-header, main, nav { max-width: 1280px; margin: 0 auto; padding: 0 16px; }
-nav { padding-top: 12px; display: flex; flex-wrap: wrap; gap: 4px 14px; }
-h1 { font-size: 1.4em; margin: 14px 0 6px; }
-h2 { font-size: 1.1em; margin: 22px 0 8px; border-bottom: 1px solid var(--line); padding-bottom: 4px; }
-h3 { font-size: 1em; margin: 10px 0 4px; }
-a { color: #0b5cad; }
-.note, .meta { color: var(--muted); font-size: 0.9em; }
-.chip { display: inline-block; border: 1px solid var(--line); border-radius: 10px; padding: 0 7px; margin: 1px 2px;
-  font-size: 0.82em; background: #fff; overflow-wrap: anywhere; }
-.verdict { font-size: 0.75em; padding: 1px 7px; border-radius: 9px; vertical-align: middle; }
-.verdict.collision { background: #ffd9d9; color: #8a1010; }
-.verdict.safe { background: #d9f5df; color: #116329; }
-.filters { display: flex; flex-wrap: wrap; gap: 8px 14px; align-items: end; background: #fff; padding: 10px;
-  border: 1px solid var(--line); border-radius: 8px; }
-.filters label { display: flex; flex-direction: column; font-size: 0.8em; color: var(--muted); max-width: 20em; }
-.filters select, .filters input { font: inherit; font-size: 1.15em; color: var(--ink); max-width: 100%; }
-#count { font-weight: 600; }
-.grid { display: grid; grid-template-columns: repeat(auto-fill, minmax(170px, 1fr)); gap: 12px; }
-.card { display: flex; flex-direction: column; background: #fff; border: 1px solid var(--line); border-radius: 8px;
-  overflow: hidden; color: inherit; text-decoration: none; }
-.card[hidden] { display: none; }
-.card:hover { border-color: #0b5cad; }
-.card img { width: 100%; height: auto; display: block; }
-.card .head { font-weight: 600; padding: 6px 8px 0; }
-.card .what { padding: 0 8px; font-size: 0.85em; color: var(--muted); overflow-wrap: anywhere; }
-.card .text { margin: 2px 8px 8px; font-size: 0.85em; display: -webkit-box; -webkit-line-clamp: 4;
-  -webkit-box-orient: vertical; overflow: hidden; overflow-wrap: anywhere; }
-.card .chip { margin: 0 8px 6px; align-self: flex-start; }
-.figures { display: flex; flex-wrap: wrap; gap: 12px; }
-figure { margin: 0; width: 224px; }
-figure img { display: block; width: 224px; height: 224px; image-rendering: auto; border-radius: 4px; }
-figcaption { font-size: 0.82em; color: var(--muted); overflow-wrap: anywhere; }
-.legend { list-style: none; padding: 0; display: flex; flex-wrap: wrap; gap: 2px 14px; font-size: 0.85em; }
-.swatch { display: inline-block; width: 0.9em; height: 0.9em; border-radius: 2px; margin-right: 4px;
-  vertical-align: -1px; }
-video { max-width: 100%; background: #000; border-radius: 4px; }
-.timeline { position: relative; display: grid; grid-template-columns: minmax(8em, max-content) minmax(300px, 1fr);
-  column-gap: 12px; row-gap: 3px; background: #fff; border: 1px solid var(--line); border-radius: 8px;
-  padding: 8px 10px; }
-.tl-label { font-size: 0.85em; max-width: 24em; overflow-wrap: anywhere; align-self: center; }
-.tl-label.outcome { color: #9b1c1c; }
-.tl-track { position: relative; min-height: 1.3em; border-left: 1px solid var(--line); }
-.tl-track.outcome { background: linear-gradient(#f3d5d5, #f3d5d5) 0 50% / 100% 1px no-repeat; }
-.tl-label.axis { color: var(--muted); font-size: 0.8em; }
-.tl-track.axis { border-top: 1px solid var(--muted); min-height: 1.5em; }
-.bar { position: absolute; top: 20%; height: 60%; background: #2f6fb3; border-radius: 2px; min-width: 2px; }
-.mark { position: absolute; top: 50%; width: 10px; height: 10px; margin: -5px 0 0 -5px; background: #c62828;
-  transform: rotate(45deg); }
-.mark-label { position: absolute; top: 0; font-size: 0.75em; color: var(--muted); white-space: nowrap;
-  padding: 0 9px; }
-.tick { position: absolute; top: 2px; font-size: 0.75em; color: var(--muted); transform: translateX(-50%);
-  white-space: nowrap; }
-.tick:first-child { transform: none; }
-.release { position: absolute; top: -2px; bottom: -2px; border-left: 1px dashed #000; }
-.lit { outline: 2px solid #f0a500; background: #fff6dc; }
-.facts li, .captions li { margin: 3px 0; }
-.captions .states { display: block; font-size: 0.8em; color: var(--muted); }
-.captions li:hover { background: #fff6dc; }
-.obj { font-weight: 700; text-decoration: underline; text-decoration-thickness: 1px; }
-.k-hit { background: var(--hit); } .k-lands_on { background: var(--lands_on); } .k-knocks { background: var(--knocks); }
-.k-tips_over { background: var(--tips_over); } .k-falls_off { background: var(--falls_off); }
-.k-rolls { background: var(--rolls); } .k-pushed { background: var(--pushed); } .k-safe { background: var(--safe); }
-table { border-collapse: collapse; background: #fff; width: 100%; }
-th, td { border: 1px solid var(--line); padding: 4px 6px; vertical-align: top; text-align: left; font-size: 0.9em; }
-td.num { white-space: nowrap; text-align: right; }
-td.text { min-width: 14em; overflow-wrap: anywhere; }
-.scroll { overflow-x: auto; }
-main.wide { max-width: 1600px; }
-th[data-sort] { cursor: pointer; user-select: none; }
-th.sorted-asc::after { content: " \\25B2"; } th.sorted-desc::after { content: " \\25BC"; }
-.outputs { display: grid; grid-template-columns: repeat(auto-fit, minmax(340px, 1fr)); gap: 12px; }
-.output { background: #fff; border: 1px solid var(--line); border-radius: 8px; padding: 4px 12px; }
-.output .prediction { overflow-wrap: anywhere; }
-.output.refs ol { padding-left: 1.4em; }
-.category { font-weight: 600; }
-.runs li { margin: 4px 0; }
-"""
-
-SCRIPT = r"""// bila-sim browse: filters and counts of the index, highlights of an episode page, sortable tables.
-// Text from the data is only ever set with textContent.
-(function () {
-  "use strict";
-
-  function indexPage() {
-    const blob = document.getElementById("site-data");
-    if (!blob) return;
-    const episodes = JSON.parse(blob.textContent).episodes;
-    const cards = new Map();
-    document.querySelectorAll(".card[data-episode]").forEach(function (c) { cards.set(c.dataset.episode, c); });
-    const selects = Array.from(document.querySelectorAll("select[data-filter]"));
-    const search = document.getElementById("search");
-    const count = document.getElementById("count");
-    function has(e, key, value) {
-      const v = e.facets[key];
-      if (!value) return true;
-      return Array.isArray(v) ? v.indexOf(value) >= 0 : v === value;
-    }
-    function words() { return search.value.toLowerCase().split(/\s+/).filter(Boolean); }
-    function textOk(e, ws) { return ws.every(function (w) { return e.text.indexOf(w) >= 0; }); }
-    function apply() {
-      const ws = words();
-      const active = selects.map(function (s) { return [s.dataset.filter, s.value]; });
-      let shown = 0;
-      episodes.forEach(function (e) {
-        const ok = textOk(e, ws) && active.every(function (a) { return has(e, a[0], a[1]); });
-        const card = cards.get(String(e.index));
-        if (card) card.hidden = !ok;
-        if (ok) shown += 1;
-      });
-      count.textContent = shown + " of " + episodes.length + " episodes";
-      selects.forEach(function (s) {
-        const others = active.filter(function (a) { return a[0] !== s.dataset.filter; });
-        const base = episodes.filter(function (e) {
-          return textOk(e, ws) && others.every(function (a) { return has(e, a[0], a[1]); });
-        });
-        Array.from(s.options).forEach(function (o) {
-          const n = base.filter(function (e) { return has(e, s.dataset.filter, o.value); }).length;
-          o.textContent = o.dataset.label + " (" + n + ")";
-        });
-      });
-      const state = new URLSearchParams();
-      active.forEach(function (a) { if (a[1]) state.set(a[0], a[1]); });
-      if (search.value) state.set("q", search.value);
-      const hash = state.toString();
-      if (("#" + hash) !== location.hash && !(hash === "" && location.hash === "")) {
-        history.replaceState(null, "", hash ? "#" + hash : location.pathname + location.search);
-      }
-    }
-    const initial = new URLSearchParams(location.hash.slice(1));
-    selects.forEach(function (s) {
-      const v = initial.get(s.dataset.filter);
-      if (v && Array.from(s.options).some(function (o) { return o.value === v; })) s.value = v;
-      s.addEventListener("change", apply);
-    });
-    if (initial.get("q")) search.value = initial.get("q");
-    search.addEventListener("input", apply);
-    document.getElementById("reset").addEventListener("click", function () { setTimeout(apply, 0); });
-    apply();
-  }
-
-  function episodePage() {
-    document.querySelectorAll("[data-stated]").forEach(function (li) {
-      const stated = li.dataset.stated.split(" ").filter(Boolean);
-      function mark(on) {
-        stated.forEach(function (i) {
-          document.querySelectorAll('[data-outcome="' + i + '"]').forEach(function (el) {
-            el.classList.toggle("lit", on);
-          });
-        });
-      }
-      li.addEventListener("mouseenter", function () { mark(true); });
-      li.addEventListener("mouseleave", function () { mark(false); });
-    });
-  }
-
-  function sortableTables() {
-    document.querySelectorAll("table.sortable").forEach(function (table) {
-      const heads = Array.from(table.querySelectorAll("th"));
-      heads.forEach(function (th, col) {
-        if (!th.dataset.sort && !th.textContent) return;
-        th.addEventListener("click", function () {
-          const asc = !th.classList.contains("sorted-asc");
-          heads.forEach(function (h) { h.classList.remove("sorted-asc", "sorted-desc"); });
-          th.classList.add(asc ? "sorted-asc" : "sorted-desc");
-          const body = table.tBodies[0];
-          const rows = Array.from(body.rows);
-          function key(row) {
-            const cell = row.cells[col];
-            if (th.dataset.sort === "num") {
-              const v = parseFloat(cell.dataset.value);
-              return isNaN(v) ? Infinity : v;
-            }
-            return cell.textContent.toLowerCase();
-          }
-          rows.sort(function (a, b) {
-            const x = key(a), y = key(b);
-            return (x < y ? -1 : x > y ? 1 : 0) * (asc ? 1 : -1);
-          });
-          rows.forEach(function (r) { body.appendChild(r); });
-        });
-      });
-    });
-  }
-
-  indexPage();
-  episodePage();
-  sortableTables();
-})();
-"""

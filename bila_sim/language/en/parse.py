@@ -1,0 +1,311 @@
+"""English facts from English sentences, exactly (`read`) and leniently (`mentions`, `phrase_groups`).
+
+The inverse of `bila_sim.language.en.realise`, compiled from the same lexicon.
+`read` lower-cases the sentence, drops a hedge, replaces every noun phrase by
+a token (`bila_sim.language.reading`), cuts the rest at the realiser's joiners
+and matches each clause whole against the verb phrases; a clause without a
+subject of its own takes it from the joiner (the previous subject after "and",
+the previous object after "which", the target after an opening).
+"""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+
+from bila_sim.facts import STATES
+from bila_sim.language.en import lexicon
+from bila_sim.language.reading import (
+    TOKEN,
+    CaptionParseError,
+    Clauses,
+    Reader,
+    agent_token,
+    alt,
+    attribute_words,
+    dests,
+    find_target,
+    lenient,
+    locator_code,
+    locator_pattern,
+    names,
+    noun_phrase,
+    place,
+)
+from bila_sim.language.registry import Language, PhraseGroup, get
+from bila_sim.world.catalog import OBJECTS
+
+_JOINERS = sorted({t.split("{np}")[0] for t in (*lexicon.NEUTRAL_JOINERS, *lexicon.SEQUENCE_JOINERS,
+                                                 *lexicon.CAUSAL_JOINERS)}
+                  | {", which will then ", ", which will ", " and then ", " and "}
+                  | {t.split("{s}")[0] for t in lexicon.SAFE_THEN}, key=len, reverse=True)
+_SPLIT = re.compile("(" + "|".join(re.escape(j) for j in _JOINERS) + ")")
+_DEGREE = ([(w + " ", "hard") for w in lexicon.HARD_PRE] + [(w + " ", "light") for w in lexicon.LIGHT_PRE])
+_DEGREE_POST = ([(w, "hard") for w in lexicon.HARD_POST] + [(w, "light") for w in lexicon.LIGHT_POST])
+
+
+def fold(text: str) -> str:
+    """English is read lower-cased: a sentence's first word is capitalised."""
+    return text.lower()
+
+
+def clauses(text: str) -> list[str]:
+    """The clauses of ``text`` (folded, the final stop dropped, cut at the realiser's joiners) that have
+    their own future verb ("the mug will topple over"), spaces normalised."""
+    pieces = (" ".join(p.split()) for p in _SPLIT.split(fold(text).rstrip(".")) if p not in _JOINERS)
+    return [p for p in pieces if " will " in f" {p} "]
+
+
+def name_pattern(name: str) -> str:
+    """A display name as a whole word in lower-cased text, singular or plural."""
+    return r"(?<![a-z'])" + re.escape(name.lower()) + r"(?:e?s)?(?![a-z])"
+
+
+def _language() -> Language:
+    """English as registered: the shared reading tables (`bila_sim.language.reading`) are cached by it."""
+    return get("en")
+
+
+# ---- noun phrases -----------------------------------------------------------------------------
+
+
+@cache
+def _np_regex() -> re.Pattern[str]:
+    """One pattern for every noun phrase the realiser writes (agents first)."""
+    en = _language()
+    attrs, names_, locs = alt(attribute_words(en)), alt(names(en)), locator_pattern(en)
+    agents = alt(a.lower() for forms in lexicon.AGENT.values() for a in forms)
+    ordinal_det = alt([f.split("{")[0] for pair in lexicon.ORDINAL.values() for f in pair]
+                      + [lexicon.FIRST_OF_TWO.split("{")[0]] + [f.split("{")[0] for f in lexicon.TWO.values()])
+    target_pre = alt([f.split("{")[0] for f in (*lexicon.TARGET, *lexicon.TARGET_OBJ)] + ["that "])
+    target_post = alt(f.split("}")[1] for f in lexicon.TARGET if not f.endswith("}"))
+    return re.compile(
+        rf"(?<![a-z'])(?P<agent>{agents})(?![a-z])"
+        rf"|(?<![a-z'])(?P<det>{ordinal_det}|{target_pre})(?P<attrs>(?:{attrs} )*)(?P<name>{names_})"
+        rf"(?P<pl>e?s)?(?P<post>{target_post})?(?P<loc>{locs})?(?![a-z])")
+
+
+def _code(det: str, loc: str | None) -> str | None:
+    """The locator code a noun phrase states, from its determiner or its locator phrase."""
+    if loc:
+        return locator_code(loc, _language())
+    for code, text in lexicon.TWO.items():
+        if det == text.split("{")[0]:
+            return code
+    if det == lexicon.FIRST_OF_TWO.split("{")[0]:
+        return "first"
+    for code, pair in lexicon.ORDINAL.items():
+        if det in {f.split("{")[0] for f in pair}:
+            return code
+    return None
+
+
+def _noun_phrase(m: re.Match[str], r: Reader) -> str:
+    if m.group("agent"):
+        return agent_token(m.group("agent"), r)
+    det = m.group("det") or ""
+    name = names(r.language)[m.group("name")]
+    return noun_phrase(r, name, _code(det, m.group("loc")), m.group("attrs") or "", det == "that ")
+
+
+# ---- verb phrases -----------------------------------------------------------------------------
+
+
+def _slots(template: str) -> str:
+    """A template as a regex: {o} a token or "it" (group o), {a} a token (group a), {d} a destination."""
+    regex = re.escape(template)
+    regex = regex.replace(re.escape("{o}"), rf"(?P<o>{TOKEN}|it)")
+    regex = regex.replace(re.escape("{a}"), rf"(?P<a>{TOKEN})")
+    return regex.replace(re.escape("{d}"), alt(dests(_language())))
+
+
+@cache
+def _vps() -> list[tuple[re.Pattern[str], tuple[str, ...], str | None]]:
+    """(regex of one verb phrase, kinds it states, degree it states)."""
+    out = []
+
+    def add(templates, kinds, degree=None):
+        out.extend((re.compile(_slots(t)), kinds, degree) for t in templates)
+
+    add(lexicon.HIT, ("hit",))
+    add(lexicon.HIT_HARD, ("hit",), "hard")
+    add(lexicon.HIT_LIGHT, ("hit",), "light")
+    add(lexicon.LAND, ("lands_on",))
+    add(lexicon.PASSIVE_HIT, ("passive",))
+    for kind in STATES:
+        add((*lexicon.STATE[kind], *lexicon.STATE_CAUSED[kind]), (kind,))
+        add(lexicon.FUSED[kind], ("hit", kind))
+        add(lexicon.FUSED_PASSIVE[kind], ("passive", kind))
+    return out
+
+
+def _vp(vp: str) -> tuple[tuple[str, ...], str | None, str | None, str | None]:
+    """(kinds, object token / "it" / None, agent token of a passive or None, degree) of a verb phrase."""
+    degree = None
+    for w, d in _DEGREE:
+        if vp.startswith(w):
+            vp, degree = vp[len(w):], d
+            break
+    for w, d in sorted(_DEGREE_POST, key=lambda p: -len(p[0])):
+        if vp.endswith(w) and degree is None:
+            vp, degree = vp[: -len(w)], d
+            break
+    for regex, kinds, said in _vps():
+        m = regex.fullmatch(vp)
+        if m:
+            groups = m.groupdict()
+            return kinds, groups.get("o"), groups.get("a"), said or degree
+    raise CaptionParseError(f"not a verb phrase: {vp!r}")
+
+
+def _frame(template: str) -> str:
+    """An opening / tail / safe template as a regex: {t}, {r}, {o} tokens, {p} a place."""
+    en = _language()
+    boards = alt(w for ws in lexicon.BOARD.values() for w in ws)
+    regex = re.escape(template.lower())
+    for slot in ("t", "r"):
+        regex = regex.replace(re.escape("{" + slot + "}"), rf"(?P<{slot}>{TOKEN}|it)")
+    regex = regex.replace(re.escape("{o}"), rf"(?P<o>{TOKEN})")
+    return regex.replace(re.escape("{p}"), rf"(?P<p>(?:{boards} (?:board|shelf) of the )?{alt(dests(en))})")
+
+
+# ---- sentences --------------------------------------------------------------------------------
+
+
+def read(text: str) -> set[str]:
+    """The facts of an English caption (`bila_sim.language.parse.caption_facts`)."""
+    r = Reader(_language())
+    body = text.lower().rstrip(".")
+    for hedge in sorted(lexicon.HEDGE, key=len, reverse=True):
+        if body.startswith(hedge.lower()):
+            body = body[len(hedge):]
+            break
+    body = _np_regex().sub(lambda m: _noun_phrase(m, r), body)
+    pieces = _SPLIT.split(body)
+    head, rest = pieces[0], list(zip(pieces[1::2], pieces[2::2], strict=True))
+    cl = Clauses(r)
+    if _safe(head, cl):
+        for joiner, piece in rest:
+            subject, vp = _subject(piece, cl, joiner)
+            cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+        return r.facts
+    head = _opening(head, cl)
+    subject, vp = _subject(head, cl, "")
+    vp = _tail(vp, cl)
+    cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+    for joiner, piece in rest:
+        subject, vp = _subject(piece, cl, joiner)
+        vp = _tail(vp, cl)
+        cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+    return r.facts
+
+
+def _kinds_of(vp: str, subject: str):
+    kinds, obj, agent, degree = _vp(vp)
+    return kinds, subject, obj, agent, degree
+
+
+def _entity(token: str, cl: Clauses, it: str | None) -> str:
+    if token == "it":
+        if it is None:
+            raise CaptionParseError("'it' with nothing to stand for")
+        return it
+    return cl.reader.entity(token)
+
+
+def _subject(piece: str, cl: Clauses, joiner: str) -> tuple[str, str]:
+    """(subject entity, verb phrase) of a clause after ``joiner``."""
+    if joiner in (", which will ", ", which will then "):
+        return cl.obj, piece.removeprefix("then ")
+    if joiner in (" and ", " and then "):
+        return cl.subject, piece
+    m = re.fullmatch(rf"({TOKEN}|it) (?:will (?:then )?|to )(.*)", piece)
+    if not m:
+        raise CaptionParseError(f"no subject in {piece!r}")
+    it = cl.obj if joiner == ", causing " else cl.target
+    return _entity(m.group(1), cl, it), m.group(2)
+
+
+def _opening(head: str, cl: Clauses) -> str:
+    """The head clause without its opening ("when the robot lowers ... onto the desk, ")."""
+    cl.target = find_target(cl.reader)
+    for templates in lexicon.WHEN.values():
+        for t in templates:
+            m = re.match(_frame(t) + ", ", head)
+            if m:
+                cl.place_fact(m.group("t"), m.group("p"))
+                return head[m.end():]
+    return head
+
+
+def _tail(vp: str, cl: Clauses) -> str:
+    for templates in lexicon.TAIL.values():
+        for t in templates:
+            m = re.search(_frame(t) + "$", vp)
+            if m:
+                cl.reader.facts.add(f"place({cl.target},{place(m.group('p'), cl.reader.language)})")
+                return vp[: m.start()]
+    return vp
+
+
+def _safe(head: str, cl: Clauses) -> bool:
+    """Read a safe sentence's head (facts recorded); False when the head is not one."""
+    cl.target = find_target(cl.reader)
+    clear = None
+    for t in lexicon.CLEAR:
+        m = re.search("," + _frame(t) + "$", head)
+        if m:
+            clear, head = cl.reader.entity(m.group("o")), head[: m.start()]
+            break
+    for templates in lexicon.SAFE.values():
+        for t in templates:
+            m = re.fullmatch(_frame(t), head)
+            if m:
+                token = m.groupdict().get("t") or m.groupdict().get("r")
+                target = cl.reader.entity(token)
+                cl.target = cl.subject = target
+                cl.reader.facts |= {f"safe({target})", f"place({target},{place(m.group('p'), cl.reader.language)})"}
+                if clear is not None:
+                    cl.reader.facts.add(f"clear({target},{clear})")
+                return True
+    return False
+
+
+# ---- lenient readers for model outputs ---------------------------------------------------------
+
+
+def _pattern(name: str) -> re.Pattern[str]:
+    """A display name as a whole word, plural allowed ("apple", "apples", not "pineapple")."""
+    return re.compile(r"(?<![a-z'])" + re.escape(lexicon.display_name(name).lower()) + r"(?:e?s)?(?![a-z])")
+
+
+_BY_LENGTH = sorted((o.name for o in OBJECTS), key=lambda n: -len(lexicon.display_name(n)))
+_PATTERNS = {n: _pattern(n) for n in _BY_LENGTH}
+
+
+def mentions(text: str) -> set[str]:
+    """Catalogue names of the objects a sentence mentions, as whole words, longest name first
+    (`bila_sim.language.parse.mentioned_objects`)."""
+    rest, found = text.lower(), set()
+    for name in _BY_LENGTH:
+        rest, n = _PATTERNS[name].subn("#", rest)
+        if n:
+            found.add(name)
+    return found
+
+
+def _lenient(template: str) -> tuple[str, int]:
+    regex, size = lenient(template.lower(), r"[^,.]+?")
+    return r"(?<![a-z'])" + regex + r"(?![a-z])", size
+
+
+def phrase_groups() -> list[PhraseGroup]:
+    """The lexicon's outcome phrases as lenient regexes (`bila_sim.language.parse.outcome_phrases`)."""
+    safe = [t for ts in lexicon.SAFE.values() for t in ts]
+    groups = [(safe, {"safe"}),
+              ((*lexicon.HIT, *lexicon.HIT_HARD, *lexicon.HIT_LIGHT, *lexicon.PASSIVE_HIT), {"hit"}),
+              (lexicon.LAND, {"lands_on"})]
+    for kind in STATES:
+        groups += [((*lexicon.STATE[kind], *lexicon.STATE_CAUSED[kind]), {kind}),
+                   ((*lexicon.FUSED[kind], *lexicon.FUSED_PASSIVE[kind]), {"hit", kind})]
+    return [([_lenient(t) for t in ts], kinds) for ts, kinds in groups]

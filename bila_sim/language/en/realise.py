@@ -1,0 +1,179 @@
+"""English sentences from a planned `bila_sim.language.grammar.Sentence`: future tense, "will ...".
+
+The first clause gets a frame (plain, "When the robot lowers ...", or a
+passive "the cup will be knocked over by ..."), the rest are joined by "and",
+a sequence word ("then", "after which") only where the clause is later, a
+causal one ("so", "causing it to") only where the previous clause states its
+evidenced cause, or "which will" about the previous object. A safe sentence
+says the target is placed, maybe that an obstacle stays untouched, then what
+becomes of the target. Every word comes from `bila_sim.language.en.lexicon`.
+"""
+
+from __future__ import annotations
+
+from bila_sim.facts import STATES, TARGET_ID, Outcome
+from bila_sim.language.en import lexicon
+from bila_sim.language.grammar import HEDGE_P, Refs, Sentence, locator_fact, say
+from bila_sim.world.catalog import get_destination
+
+TAIL_P = 0.08
+"""Chance that a plain sentence about the target says how it is placed ("as the robot lowers it")."""
+
+
+def plural(x: str) -> str:
+    """English plural of a display name (the last word)."""
+    return x + ("es" if x.endswith(("s", "x", "ch", "sh")) else "s")
+
+
+def obstacle(refs: Refs, i: int, x: str, first: str, again: bool) -> str:
+    """The noun phrase of obstacle ``i`` (``x`` its display name, ``first`` with the attributes of a
+    first mention): "the cup", "that cup", "the red cup on the left", "one of the two cups"."""
+    name, code = refs.things[i].name, refs.codes[i]
+    if again and refs.last.get(name) == i and refs.rng.random() < 0.5:
+        return f"that {x}"
+    if again and refs.counts[name] == 1:  # its locator only added detail: said once is enough
+        return "the " + x
+    if code is None:
+        return "the " + first
+    refs.facts.add(locator_fact(name, code))
+    if code in lexicon.ORDINAL:
+        if not again and code == "first" and refs.counts[name] == 2:
+            form = lexicon.FIRST_OF_TWO
+        else:
+            form = lexicon.ORDINAL[code][1 if again else 0]
+        return form.format(x=first, xs=plural(first))
+    rel, _, other = code.partition(":")
+    if rel in lexicon.TWO and refs.counts[name] == 2 and refs.rng.random() < 0.4:
+        return lexicon.TWO[rel].format(xs=plural(first))
+    phrase = say(refs.rng, lexicon.LOCATOR[rel]).format(b=lexicon.display_name(other) if other else "",
+                                                         d=lexicon.display_name(refs.destination))
+    return f"the {first}{phrase}"
+
+
+def sentence(c: Sentence) -> str:
+    """The whole sentence: the collision's clauses or the safe placement, maybe hedged, capitalised."""
+    body = _collision(c) if c.collision else _safe(c, c.untouched)
+    if c.rng.random() < HEDGE_P:
+        body = c.say(lexicon.HEDGE) + body[0].lower() + body[1:]
+    return body[0].upper() + body[1:] + "."
+
+
+def _vp(c: Sentence, k: int, obj: str | None = None) -> str:
+    """The bare verb phrase of clause ``k`` with its degree; ``obj`` replaces the object's phrase."""
+    i, fused = c.clauses[k]
+    o = c.outcomes[i]
+    d = lexicon.display_name(c.dest)
+    if o.kind in STATES:
+        return c.say(_state_forms(o)).format(d=d)
+    strength = c.degree(k)
+    obj = obj or c.refs(o.object)  # named before the degree fact, which uses its name
+    if fused >= 0:
+        template = c.say(lexicon.FUSED[c.outcomes[fused].kind])
+    elif o.kind == "lands_on":
+        template = c.say(lexicon.LAND)
+    elif strength is not None and c.rng.random() < 0.5:  # a verb that says the degree itself
+        c.degree_fact(k, strength)
+        template = c.say(lexicon.HIT_HARD if strength == "hard" else lexicon.HIT_LIGHT)
+        return template.format(o=obj, d=d)
+    else:
+        template = c.say(lexicon.HIT)
+    vp = template.format(o=obj, d=d)
+    if strength is not None:
+        c.degree_fact(k, strength)
+        pre, post = ((lexicon.HARD_PRE, lexicon.HARD_POST) if strength == "hard"
+                     else (lexicon.LIGHT_PRE, lexicon.LIGHT_POST))
+        vp = f"{c.say(pre)} {vp}" if c.rng.random() < 0.5 else vp + c.say(post)
+    return vp
+
+
+def _state_forms(o: Outcome) -> tuple[str, ...]:
+    """English verb phrases for a change of state; the agentless passives only when evidenced."""
+    return lexicon.STATE[o.kind] + (lexicon.STATE_CAUSED[o.kind] if o.evidenced else ())
+
+
+def _head(c: Sentence) -> tuple[str, int, int, bool]:
+    """The first clause in a random frame: (text, grammatical subject, last object, whether a
+    "which" / object pronoun may follow)."""
+    o = c.outcome(0)
+    i, fused = c.clauses[0]
+    frames = ["plain"] * 9 + ["when"] + (["passive"] if o.kind == "hit" else [])
+    frame = c.pick(frames)
+    approach = get_destination(c.dest).approach
+    if frame == "passive":
+        head = c.refs(o.object)
+        forms = lexicon.FUSED_PASSIVE[c.outcomes[fused].kind] if fused >= 0 else lexicon.PASSIVE_HIT
+        text = f"{head} will " + c.say(forms).format(a=c.refs(o.subject), d=lexicon.display_name(c.dest))
+        c.state(0)
+        return text, o.object, -1, False
+    if frame == "when":
+        opening = c.say(lexicon.WHEN[approach]).format(t=c.refs(TARGET_ID, lexicon.TARGET_OBJ), p=c.place())
+        who = "it" if o.subject == TARGET_ID else c.refs(o.subject)
+        text = f"{opening}, {who} will {_vp(c, 0)}"
+        c.state(0)
+        return text, o.subject, o.object, True
+    text = f"{c.refs(o.subject)} will {_vp(c, 0)}"
+    c.state(0)
+    if o.subject == TARGET_ID and c.rng.random() < TAIL_P:
+        text += c.say(lexicon.TAIL[approach]).format(p=c.place())
+        return text, o.subject, o.object, False
+    return text, o.subject, o.object, True
+
+
+def _join(c: Sentence, k: int, subject: int, last: int, which_ok: bool) -> tuple[str, bool]:
+    """Clause ``k`` joined to the sentence so far; returns the text and whether "which" may follow."""
+    o = c.outcome(k)
+    later, causal = c.later(k) and not c.then_said, c.causal(k)
+    # "X will knock Y over and fall" leaves open who falls: a change of state after a
+    # fused clause (whose object changed state) is said of its subject by name.
+    # One bare " and " a sentence: "X will hit Y and fall and hit Z" reads as a list.
+    if o.subject == subject and not c.and_said and not (o.kind in STATES and c.clauses[k - 1][1] >= 0):
+        c.and_said = True
+        pronoun = "it" if which_ok and o.object >= 0 and o.object == last else None
+        joiner = c.pick((" and ", " and then ") if later else (" and ",))
+        c.then_said |= joiner == " and then "
+        vp = _vp(c, k, obj=pronoun)
+        c.state(k)
+        return joiner + vp, which_ok
+    options = list(lexicon.NEUTRAL_JOINERS) + (list(lexicon.SEQUENCE_JOINERS) if later else [])
+    if o.subject == last and which_ok:
+        options += [", which will {vp}"] + ([", which will then {vp}"] if later else [])
+    if causal:
+        options += lexicon.CAUSAL_JOINERS
+        if o.subject == last and which_ok:
+            options += [", causing it to {vp}"]
+    template = c.pick(options)
+    c.then_said |= template in lexicon.SEQUENCE_JOINERS or template == ", which will then {vp}"
+    np_ = c.refs(o.subject) if "{np}" in template else ""
+    text = template.format(np=np_, vp=_vp(c, k))
+    c.state(k)
+    return text, True
+
+
+def _collision(c: Sentence) -> str:
+    text, subject, last, which_ok = _head(c)
+    for k in range(1, len(c.clauses)):
+        joined, which_ok = _join(c, k, subject, last, which_ok)
+        text += joined
+        subject, last = c.outcome(k).subject, c.outcome(k).object
+    return text
+
+
+def _safe(c: Sentence, untouched: list[int]) -> str:
+    """No contact; maybe an obstacle left untouched; then what becomes of the target itself."""
+    approach = get_destination(c.dest).approach
+    template = c.say(lexicon.SAFE[approach])
+    # "{t} will be placed ..." with "the bottle being placed" would say it twice: plain forms there.
+    forms = lexicon.TARGET_OBJ if "{r}" in template or "{t} will be" in template else lexicon.TARGET
+    t = c.refs(TARGET_ID, forms)
+    text = template.format(t=t, r=t, p=c.place())
+    c.facts.add(f"safe({c.refs.canon(TARGET_ID)})")
+    if untouched and c.rng.random() < 0.5:
+        j = c.pick(untouched)
+        text += "," + c.say(lexicon.CLEAR).format(o=c.refs(j))
+        c.facts.add(f"clear({c.refs.canon(TARGET_ID)},{c.refs.canon(j)})")
+    for k in range(len(c.clauses)):
+        s = (c.refs(TARGET_ID) if "{r}" in template else "it") if k == 0 else ""
+        vp = _vp(c, k)
+        text += c.say(lexicon.SAFE_THEN).format(s=s, vp=vp) if k == 0 else f" and {vp}"
+        c.state(k)
+    return text
