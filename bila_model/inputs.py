@@ -390,7 +390,7 @@ def pixel_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Ten
 @dataclass
 class CaptionData:
     """Everything a captioner needs of one split, in episode order: its inputs (episode-first tensors,
-    the keys of `bila_model.models.tokens.VisualTokens`), the references and their token ids."""
+    the keys of `bila_model.models.visual_tokens.VisualTokens`), the references and their token ids."""
 
     index: list[int]
     inputs: dict[str, torch.Tensor]

@@ -70,7 +70,6 @@ from bila_sim.errors import ConfigError, MissingDependencyError
 from bila_sim.facts import COLLISION_KINDS, FIRST_OBSTACLE_ID, STATES, Outcome
 from bila_sim.language import (
     MAJOR,
-    codes,
     involved_objects,
     kind_positions,
     parses,
@@ -79,6 +78,7 @@ from bila_sim.language import (
     stated_consequences,
     tokenize,
 )
+from bila_sim.language import get as get_language
 
 NGRAM_METRICS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
 MAJOR_STATES = tuple(k for k in MAJOR if k in STATES)
@@ -203,8 +203,7 @@ class CaptionScorer:
         CIDEr-D 0) or in batches gives different numbers from the split's.
         Keys are item ids; ``references[key]`` holds one or more sentences.
         """
-        if lang not in codes():
-            raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(codes())}")
+        get_language(lang)  # an unknown code: UnknownNameError, naming the registered ones
         _check_inputs(predictions, references, "references")
         _check_references(references)
         res, gts = _tokenized(predictions, references, lang)

@@ -35,7 +35,7 @@ from bila_model.models import (
 )
 from bila_model.vocab import Vocabulary
 from bila_sim import BilaError
-from bila_sim.files import replacing
+from bila_sim.files import replacing, write_text
 
 
 class RunError(BilaError):
@@ -75,7 +75,7 @@ def write_config(run: Path, config: dict) -> None:
         runtime = old.get("runtime", runtime)
     run.mkdir(parents=True, exist_ok=True)
     config = {**config, "runtime": runtime} if runtime else config
-    path.write_text(json.dumps(config, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(config, indent=1, sort_keys=True) + "\n")
 
 
 def record_session(run: Path, session: dict) -> None:
@@ -84,7 +84,7 @@ def record_session(run: Path, session: dict) -> None:
     path = run / "config.json"
     config = json.loads(path.read_text(encoding="utf-8"))
     config["runtime"] = [*config.get("runtime", []), session]
-    path.write_text(json.dumps(config, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(config, indent=1, sort_keys=True) + "\n")
 
 
 def save_atomic(obj: object, path: Path) -> None:

@@ -14,7 +14,8 @@ class BilaError(Exception):
 
 
 class UnknownNameError(BilaError, KeyError):
-    """A room, destination or object name that is not in the catalogue."""
+    """A name that is not one bila knows: a room, destination or object of the catalogue, or a
+    caption language that is not registered."""
 
     def __init__(self, kind: str, name: str, valid: Iterable[str]) -> None:
         self.kind = kind

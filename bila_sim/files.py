@@ -1,9 +1,9 @@
 """Writing a file so that a reader never sees half of it: the one temporary-file-then-rename in bila.
 
 An interrupted run (a kill, a full disk, a lost node) must leave either the old file or
-the new one, never a truncated one that a resume would take for finished work. Every
-writer of shards, manifests, caches, clips, checkpoints and exports goes through
-`replacing`.
+the new one, never a truncated one that a resume would take for finished work: what a
+resume or a cache reads back (shards, a dataset's manifest and splits, the array cache, clips,
+checkpoints and run configurations, exports, run outputs) is written through `replacing`.
 """
 
 from __future__ import annotations

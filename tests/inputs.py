@@ -1,4 +1,4 @@
-"""Random captioner inputs of the shapes `bila_model.models.tokens.VisualTokens` reads, for the model tests."""
+"""Random captioner inputs of the shapes `bila_model.models.visual_tokens.VisualTokens` reads, for the model tests."""
 
 from __future__ import annotations
 

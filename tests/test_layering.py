@@ -76,6 +76,7 @@ def test_import_bila_sim_imports_nothing_heavy_and_starts_no_gl():
 import bila_sim
 from bila_sim.world import render
 
+
 def heavy():
     return sorted({{m.split(".")[0] for m in sys.modules}} & {HEAVY!r})
 

@@ -41,7 +41,7 @@ from bila_model.metrics import COLLISION_KINDS, MAJOR_STATES, GroundTruth, predi
 from bila_sim import ConfigError, DatasetDir, DatasetError
 from bila_sim.data import ShardReader, evaluation_names, read_metrics, read_predictions
 from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, OUTCOME_VERBS, STATES, TARGET_ID, Outcome, is_collision
-from bila_sim.language import codes, display_name, involved_objects, primary_object, required
+from bila_sim.language import display_name, involved_objects, primary_object, required
 from bila_sim.language import get as get_language
 
 SERIOUS = "serious collision description error"
@@ -233,8 +233,7 @@ def _over_under(prediction: str, lang: str, truth: GroundTruth, kinds: set[str],
 
 def categorize(prediction: str, truth: GroundTruth, lang: str = "en") -> tuple[str, str]:
     """(category, reason) of one predicted sentence against its episode's record; see the module doc."""
-    if lang not in codes():
-        raise ConfigError(f"unknown language {lang!r}; use one of {', '.join(codes())}")
+    get_language(lang)  # an unknown code: UnknownNameError, naming the registered ones
     if truth.collision != is_collision(truth.outcomes):
         raise ConfigError(f"the ground truth says collision={truth.collision} but its outcomes say "
                          f"{is_collision(truth.outcomes)}; build it from one episode's record (`ground_truth`)")

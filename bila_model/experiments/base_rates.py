@@ -36,9 +36,9 @@ from tqdm import tqdm
 
 from bila_model.metrics import HEADLINE_METRICS, CaptionScorer, GroundTruth, grounded_scores
 from bila_sim import ConfigError, DatasetDir
-from bila_sim.data import EpisodeSummary, ShardReader, baseline_captions, blind_choice, load_facts, template_caption
+from bila_sim.data import EpisodeSummary, ShardReader, baseline_captions, blind_choice, load_facts
 from bila_sim.facts import TARGET_ID
-from bila_sim.language import MAJOR, codes, primary_object
+from bila_sim.language import MAJOR, codes, primary_object, template_caption
 
 ROWS = ("oracle", "template", "majority", "geometric", "blind")
 """The base-rate captioners, in the order the table lists them."""

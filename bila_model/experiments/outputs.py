@@ -32,7 +32,7 @@ from bila_model.inputs import batches, image_tensors, limit_indices, load_arrays
 from bila_model.runs import load_cam, read_run
 from bila_sim import BilaError, ConfigError, DatasetDir
 from bila_sim.data import (
-    CamOutput,
+    CamRow,
     Category,
     evaluation_names,
     read_cam,
@@ -50,7 +50,7 @@ DIGITS = 4
 
 @torch.no_grad()
 def cam_outputs(cam_run: str | Path, data_dir: str | Path, episodes: list[int], batch_size: int = 32,
-                progress: bool = True) -> list[CamOutput]:
+                progress: bool = True) -> list[CamRow]:
     """p(collision) and the attention map of the CAM in ``cam_run`` for ``episodes`` of ``data_dir``."""
     cam, _ = load_cam(cam_run)
     arrays = load_arrays(data_dir, episodes, progress=progress)
@@ -62,7 +62,7 @@ def cam_outputs(cam_run: str | Path, data_dir: str | Path, episodes: list[int], 
         result = cam(batch)
         probs = torch.sigmoid(result.logit).numpy()
         for row, p, attention in zip(rows[r], probs, result.attention.numpy(), strict=True):
-            out.append(CamOutput(int(arrays.index[row]), bool(arrays.collision[row]), round(float(p), DIGITS),
+            out.append(CamRow(int(arrays.index[row]), bool(arrays.collision[row]), round(float(p), DIGITS),
                                  np.round(attention.astype(np.float64), DIGITS).tolist()))
         bar.update(len(r))
     bar.close()

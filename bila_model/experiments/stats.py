@@ -43,7 +43,6 @@ def seed_ttest(a: np.ndarray, b: np.ndarray) -> float:
     return float(ttest_rel(a, b).pvalue)
 
 
-
 def _mean_std(runs: list[Metrics]) -> dict:
     """Mean, standard deviation and the seeds' own scores (in seed order: the spread is read from them) of
     every metric the runs have (a metric without items, e.g. the order with no comparable pair, is left out)."""

@@ -122,7 +122,6 @@ def _stage_clock(spec: TableSpec, stage: str) -> Iterator[None]:
         path.write_text(json.dumps(seconds, indent=1) + "\n", encoding="utf-8")
 
 
-
 # ---- stage 1: training --------------------------------------------------------------------
 def _reads(kind: Kind, seed: int) -> tuple[str, int] | None:
     """The run a job waits for: the same seed's CAM that a captioner reads."""
@@ -383,7 +382,6 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
               "selected_on": _selected_on(spec)}
     path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     return result
-
 
 
 # ---- stage 6 and the whole table -------------------------------------------------------------

@@ -22,12 +22,12 @@ from bila_sim.errors import ConfigError
 
 
 @dataclass(frozen=True)
-class Captioner:
+class CaptionerSpec:
     """A method of the table: how its model is built, and what it reads and decodes with."""
 
     build: Callable[[CaptionerConfig], CaptionModel]
     reads_cam: bool = True
-    """False: it reads the images themselves (`bila_model.models.tokens.VisualTokens` without a CAM)."""
+    """False: it reads the images themselves (`bila_model.models.visual_tokens.VisualTokens` without a CAM)."""
     datastore: bool = False
     """It decodes with the NNCM's kNN datastore, built after training (`bila_model.models.knn`)."""
 
@@ -36,12 +36,12 @@ def _nnfcm(use_cam: bool) -> Callable[[CaptionerConfig], CaptionModel]:
     return lambda config: NNFCM(dataclasses.replace(config, use_cam=use_cam))
 
 
-CAPTIONERS: dict[str, Captioner] = {
-    "nnfcm": Captioner(_nnfcm(True), datastore=True),
-    "nnfcm-no-nncm": Captioner(_nnfcm(True)),  # NNFCM decoded without its datastore (lambda = 0)
-    "nnfcm-no-cam": Captioner(_nnfcm(False), reads_cam=False, datastore=True),
-    "rfcm": Captioner(RFCM),
-    "sat": Captioner(SAT),
+CAPTIONERS: dict[str, CaptionerSpec] = {
+    "nnfcm": CaptionerSpec(_nnfcm(True), datastore=True),
+    "nnfcm-no-nncm": CaptionerSpec(_nnfcm(True)),  # NNFCM decoded without its datastore (lambda = 0)
+    "nnfcm-no-cam": CaptionerSpec(_nnfcm(False), reads_cam=False, datastore=True),
+    "rfcm": CaptionerSpec(RFCM),
+    "sat": CaptionerSpec(SAT),
 }
 """Captioners: the full model, its two ablations, and the paper's two baselines."""
 
@@ -65,5 +65,5 @@ def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
 
 
 __all__ = ["CAMLESS_METHODS", "CAPTIONERS", "KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig",
-           "CaptionModel", "Captioner", "CaptionerConfig", "CollisionAttentionModel", "Datastore",
+           "CaptionModel", "CaptionerConfig", "CaptionerSpec", "CollisionAttentionModel", "Datastore",
            "DatastoreBuilder", "DecodeOptions", "build_captioner", "check_method", "generate"]

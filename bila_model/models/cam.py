@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 CAM_MODES = ("supervised", "paper")
 CAM_INPUTS = ("features", "attention", "target_map", "touch", "types")
 """What a captioner reads of the frozen CAM (`CollisionAttentionModel.captioner_inputs`), the one list of
-them: the captioners' tokens (`bila_model.models.tokens.VisualTokens`) and the cached features
+them: the captioners' tokens (`bila_model.models.visual_tokens.VisualTokens`) and the cached features
 (`bila_model.features.cam_features`) both name them by it."""
 
 

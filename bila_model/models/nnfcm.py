@@ -39,7 +39,7 @@ from torch.nn import functional as F
 
 from bila_model.models.attention import attend, attend_appending, key_padding, memory_keys
 from bila_model.models.captioner import CaptionerConfig, Encoded, StepCache, token_cross_entropy
-from bila_model.models.tokens import VisualTokens
+from bila_model.models.visual_tokens import VisualTokens
 from bila_model.vocab import PAD
 
 if TYPE_CHECKING:  # only the type: a shard's methods do the collectives

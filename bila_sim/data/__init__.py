@@ -1,4 +1,5 @@
-"""Datasets on disk: the schema, shards read back as typed records, generation, splits, checks, replays, summaries."""
+"""Datasets on disk: the schema, shards read back as typed records, generation (locally or on Ray),
+splits, checks, replays, summaries, loaders and exports, and the run-folder format of captioner runs."""
 
 from bila_sim.data.export import ExportReport, export
 from bila_sim.data.generate import encode_episode, episode_rng, generate
@@ -6,7 +7,7 @@ from bila_sim.data.loader import FIELDS, VARIABLE_FIELDS, EpisodeDataset, collat
 from bila_sim.data.ray_cluster import check_ray_address, connect_ray
 from bila_sim.data.replay import ReplayReport, replay, replay_frames
 from bila_sim.data.run_outputs import (
-    CamOutput,
+    CamRow,
     Category,
     Metrics,
     Prediction,
@@ -31,7 +32,6 @@ from bila_sim.data.summary import (
     blind_choice,
     load_facts,
     oracle_captions,
-    template_caption,
 )
 from bila_sim.data.validate import validate
 
@@ -44,11 +44,10 @@ __all__ = [
     # connecting to Ray (bila_sim/data/ray_cluster.py): generation and the table of bila_model
     "check_ray_address", "connect_ray",
     # the run-folder format (bila_sim/data/run_outputs.py): bila_model writes it, bila-sim browse reads it
-    "CamOutput", "Category", "Metrics", "Prediction", "evaluation_names", "read_cam", "read_categories",
+    "CamRow", "Category", "Metrics", "Prediction", "evaluation_names", "read_cam", "read_categories",
     "read_metrics", "read_predictions", "read_run_config", "write_cam", "write_categories", "write_metrics",
     "write_predictions",
     # a dataset's summaries and baseline captions (bila_sim/data/summary.py): the data card's, and bila_model's
     # base rates
     "DatasetFacts", "EpisodeSummary", "baseline_captions", "blind_choice", "load_facts", "oracle_captions",
-    "template_caption",
 ]

@@ -1,4 +1,4 @@
-"""Connecting to Ray: the one place that imports ray, checks an address and starts or joins an instance.
+"""Connecting to Ray: the one place that checks an address and starts or joins an instance.
 
 Generation's actors (`bila_sim.data.ray_backend`, ``bila-sim generate --ray``) and the table's jobs
 (``bila-model table --ray``) both connect here, so that ``--ray ADDRESS`` means the same to both: a

@@ -11,7 +11,7 @@ for another captioning split than the run's own):
   (``python -m bila_model.experiments.outputs``);
 
 and, per split, ``cam-SPLIT.json``: what the run's frozen CAM says of every
-episode (`CamOutput`; the same command). bila_model writes these through the
+episode (`CamRow`; the same command). bila_model writes these through the
 ``write_*`` functions and ``bila-sim browse`` reads them through the ``read_*``
 ones, so the two sides of the package boundary cannot drift apart. The bytes
 written are part of the format (the tests compare them).
@@ -49,7 +49,7 @@ class Metrics:
 
 
 @dataclass(frozen=True)
-class CamOutput:
+class CamRow:
     """What a CAM says of one episode: p(collision) and its attention map (rows of floats)."""
 
     episode: int
@@ -137,7 +137,7 @@ def read_metrics(run: str | Path, name: str) -> Metrics | None:
     return Metrics(data, per_item)
 
 
-def write_cam(run: str | Path, split: str, header: dict[str, object], rows: list[CamOutput]) -> Path:
+def write_cam(run: str | Path, split: str, header: dict[str, object], rows: list[CamRow]) -> Path:
     """``cam-SPLIT.json``: ``header`` (which runs and data made it) and one row per episode."""
     path = cam_path(run, split)
     episodes = [{"episode": r.episode, "collision": r.collision, "p_collision": r.p_collision,
@@ -146,13 +146,13 @@ def write_cam(run: str | Path, split: str, header: dict[str, object], rows: list
     return path
 
 
-def read_cam(run: str | Path, split: str) -> list[CamOutput] | None:
+def read_cam(run: str | Path, split: str) -> list[CamRow] | None:
     """The CAM outputs of ``split`` in ``run``, or None when there are none."""
     path = cam_path(run, split)
     if not path.exists():
         return None
     try:
-        return [CamOutput(int(e["episode"]), bool(e.get("collision", False)), float(e["p_collision"]),
+        return [CamRow(int(e["episode"]), bool(e.get("collision", False)), float(e["p_collision"]),
                           e["attention"]) for e in _read(path).get("episodes", [])]
     except (TypeError, KeyError, ValueError, AttributeError):
         raise BilaError(f"{path}: not a CAM outputs file (episodes of episode, p_collision, attention); "

@@ -29,8 +29,8 @@ from bila_sim.facts import FIRST_OBSTACLE_ID, STATES, Outcome, Thing
 from bila_sim.language import FIXED_CONSEQUENCE, codes, describe, primary_object, template_caption
 
 CARD_SEED_KEY = 9_999
-"""Spawn key (with the episode index for the oracle) of the card's draws, distinct from every
-episode index and from the splits' key."""
+"""Spawn key (with the episode index for the oracle) of the baseline captions' draws (the card's and
+the base rates'), distinct from every episode index and from the splits' key."""
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,7 @@ TRACK_EVERY = 10
 MERGE_GAP = 10
 """Contacts of one pair separated by at most this many steps are one event."""
 
+
 def instance_pairs(data, geom_instance: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Instance ids (lo, hi) of every contact between two different instances, and its index."""
     n = data.ncon

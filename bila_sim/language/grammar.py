@@ -486,7 +486,6 @@ def outcome_fact(o: Outcome, canon: Callable[[int], str]) -> str:
     return f"{o.kind}({canon(o.subject)},{canon(o.object)})"
 
 
-
 # ---- the public entry points ------------------------------------------------------------------
 
 

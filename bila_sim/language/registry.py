@@ -48,7 +48,8 @@ class Language:
     lexicon: ModuleType
     """The tables the planner draws noun phrases from: ``AGENT``, ``TARGET``, ``TARGET_AGAIN``,
     ``COLOUR``, ``MATERIAL``, ``SIZE``, ``BOARD``, ``PLACE_BOARD``, ``ATTRIBUTE_SEPARATOR`` and
-    ``SECOND_ATTRIBUTE_P`` (the rest are the language's own)."""
+    ``SECOND_ATTRIBUTE_P``; the shared readers (`bila_sim.language.reading`) also read ``LOCATOR``
+    (the rest are the language's own)."""
     display_name: Callable[[str], str]
     """How a caption names a catalogue entry, ``"hand"`` or ``"forearm"`` (the name known to exist)."""
     obstacle: Callable[..., str]
@@ -60,7 +61,7 @@ class Language:
     `bila_sim.language.grammar.Sentence`."""
     read: Callable[[str], set[str]]
     """The facts of a sentence the language's realiser could have written (exact; raises
-    `bila_sim.language.parse.CaptionParseError` for any other)."""
+    `bila_sim.language.reading.CaptionParseError` for any other)."""
     fold: Callable[[str], str]
     """How the lenient readers normalise text before matching phrases (English lower-cases it)."""
     mentions: Callable[[str], set[str]]

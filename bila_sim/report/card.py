@@ -434,8 +434,8 @@ def _baselines(b: Baselines) -> list[str]:
              "(`bila_sim.data.baseline_captions`):", "",
              "- *oracle*: a fresh caption from the episode's stored facts (`describe` with another random draw, "
              "its first caption per language): how alike two true captions are;",
-             "- *fixed template*: \"" + _template("en") + "\" / \"" + _template("ja")
-             + "\" with the true target and the true primary obstacle (the one every caption names);",
+             "- *fixed template*: " + " / ".join(f'"{_template(lang)}"' for lang in codes())
+             + " with the true target and the true primary obstacle (the one every caption names);",
              f"- *blind*: that template with the true target, the most common primary obstacle of `caption/train` "
              f"(`{b.obstacle}`) and its most common change of state of an obstacle (`{b.consequence}`).", ""]
     if not b.examples:
@@ -482,7 +482,7 @@ def _examples(facts: DatasetFacts) -> list[str]:
         outcome = ", ".join(f"`{k}`" for k in e.outcomes) or "none"
         lines += [f"Episode {e.index} ({e.destination} in {e.room}, target {e.target}; "
                   f"{'colliding' if e.collision else 'safe'}; outcomes: {outcome}):", ""]
-        for lang in ("en", "ja"):
+        for lang in codes():
             lines += [f"- {lang}: {text}" for lg, text in e.captions if lg == lang][:EXAMPLE_CAPTIONS]
         lines.append("")
     return lines[:-1]

@@ -31,7 +31,7 @@ from bila_sim.world.physics import TIMESTEP
 
 SPEED = 0.5
 """Playback speed relative to simulated time: 0.5 plays a 1.5 s placement in 3 s."""
-CLIP_FORMAT = 1
+CLIP_FORMAT = 2
 """Bumped when clips change, so that a site's cached clips are made again."""
 
 

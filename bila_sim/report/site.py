@@ -36,6 +36,8 @@ import numpy as np
 from bila_sim.data.shards import EpisodeRecord
 from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_VERBS
+from bila_sim.language import codes
+from bila_sim.language import get as get_language
 from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, SiteSummary
 from bila_sim.viz.colours import OUTCOME_COLOURS, colorize_depth, colorize_segmentation, palette
 from bila_sim.viz.fonts import japanese_font_file
@@ -380,7 +382,7 @@ class SiteWriter:
 
     def _captions(self, view: EpisodeView) -> str:
         blocks = []
-        for lang, title in (("en", "English"), ("ja", "Japanese")):
+        for lang, title in ((code, get_language(code).name) for code in codes()):
             items = []
             for c in view.captions:
                 if c.lang != lang:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from bila_sim.files import write_bytes
 from bila_sim.world import canonical, shapes
 from bila_sim.world.assets import FORMAT_VERSION, MANIFEST, MESH_DIR, Inertial
 from bila_sim.world.catalog import OBJECTS, ObjectType
@@ -128,6 +129,6 @@ def bake(out_dir: Path) -> tuple[int, int, int]:
         (mesh_dir / name).write_bytes(data)
     manifest = json.dumps({"format": FORMAT_VERSION, "objects": objects},
                           sort_keys=True, indent=1) + "\n"
-    (out_dir / MANIFEST).write_text(manifest, encoding="ascii")
+    write_bytes(out_dir / MANIFEST, manifest.encode("ascii"))
     total = sum(len(d) for d in files.values()) + len(manifest)
     return len(objects), len(files) + 1, total

@@ -1,10 +1,12 @@
-"""Procedural geometry of every catalogue object.
+"""Procedural geometry of every catalogue object: its builder's parts, normalised, and its collision.
 
-Each object is a handful of simple solids (revolved profiles, boxes, tubes,
-ellipsoids) coloured by part, so the 39 objects are recognisable at 224x224
-from about a metre while staying cheap for a CPU renderer (< ~2500 triangles
-each). Everything is deterministic: the same code always gives the same
-vertices, so `bila_sim.world.assets` can bake byte-identical files.
+Each object is a handful of simple solids (`bila_sim.world.solids`: revolved profiles,
+boxes, tubes, ellipsoids) coloured by part, built by `bila_sim.world.obstacle_shapes`
+and `bila_sim.world.target_shapes`, so the 39 objects are recognisable at 224x224 from
+about a metre while staying cheap for a CPU renderer (< ~2500 triangles each). Here
+each is moved into the frame convention and given its convex hull or primitives.
+Everything is deterministic: the same code always gives the same vertices, so
+`bila_sim.world.bake` writes byte-identical files.
 
 Frame convention (see `bila_sim.world.catalog`): origin at the centre of the face the
 object rests on, +z up, the robot looks from -y, so faces and labels point -y.

@@ -21,6 +21,7 @@ from bila_sim.world.canonical import rotation_quat
 PrimitiveType = Literal["box", "sphere", "capsule", "cylinder", "ellipsoid"]
 Vec = Sequence[float]
 
+
 @dataclass(frozen=True)
 class VisualPart:
     """One coloured piece of an object; ``part`` is a key of the catalogue ``colors``."""

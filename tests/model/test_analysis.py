@@ -17,6 +17,7 @@ from bila_model.experiments.analysis import (
     categorize,
     error_analysis,
     load_ground_truth,
+    repeated_clauses,
     run_error_analysis,
     write_error_analysis,
 )
@@ -30,6 +31,7 @@ from bila_model.experiments.figures import (
 )
 from bila_model.metrics import GroundTruth
 from bila_sim.data import DatasetDir, DatasetError, EpisodeRecord
+from bila_sim.errors import UnknownNameError
 from bila_sim.facts import HAND_ID, TARGET_ID, Outcome
 from bila_sim.language.grammar import describe, display_name
 
@@ -107,7 +109,7 @@ def test_every_reference_the_grammar_writes_is_an_other(record):
 
 
 def test_bad_input_is_refused():
-    with pytest.raises(ValueError, match="unknown language"):
+    with pytest.raises(UnknownNameError, match="unknown caption language 'de'"):
         categorize("the coffee mug will hit the bowl", HIT, "de")
     with pytest.raises(ValueError, match="collision=True but its outcomes say False"):
         categorize("the coffee mug will hit the bowl", GroundTruth([], NAMES, True))
@@ -270,3 +272,17 @@ def test_picks_are_deterministic_and_checked():
         pick_episodes({"full": scores["full"], "b": {1: 0.0}}, "full")
     with pytest.raises(ValueError, match="has no scores"):
         pick_episodes(scores, "nnfcm")
+
+
+@pytest.mark.parametrize(("text", "repeated"), [
+    ("The mug will topple over and the mug will topple over.", [("the mug will topple over", 2)]),
+    ("The mug will hit the cup, which will tip over, which will tip over.", [("will tip over", 2)]),
+    ("The mug will hit the cup while the cup will roll while the cup will roll.", [("the cup will roll", 2)]),
+    ("The mug will hit the cup but the cup will roll but the cup will roll.", [("the cup will roll", 2)]),
+    ("The mug will hit the cup, and the cup will roll.", []),
+    ("把持しているマグカップはコップに当たり、コップは倒れ、コップは倒れるでしょう。", []),  # Japanese is not cut
+])
+def test_repeated_clauses_cut_where_the_languages_clauses_start(text, repeated):
+    lang = "en" if text.isascii() else "ja"
+    assert repeated_clauses(text, lang) == repeated
+

@@ -16,7 +16,7 @@ from bila_model.experiments.base_rates import (
     write_base_rates,
 )
 from bila_sim import ConfigError
-from bila_sim.data import template_caption
+from bila_sim.language import template_caption
 from bila_sim.language.parse import caption_facts
 
 

@@ -137,7 +137,7 @@ def test_rank_0_alone_writes_and_reports_and_the_config_records_the_world(ddp):
     assert session["world_size"] == 2 and session["backend"] == "gloo" and session["device"] == "cpu"
     assert session["precision"] == "fp32" and session["first_epoch"] == 1
     assert {"torch", "numpy", "bila", "python"} <= set(session) and session["torch"] == torch.__version__
-    assert not list(ddp.glob("**/*.tmp"))  # checkpoints are written through a temporary file
+    assert not list(ddp.glob("**/*.tmp-*"))  # checkpoints are written through a temporary file
 
 
 def test_a_stopped_run_resumes_under_torchrun_to_the_same_bits(ddp):

@@ -20,7 +20,7 @@ from situations import things_of
 
 from bila_model import metrics
 from bila_model.metrics import CaptionScorer, GroundTruth, grounded_scores
-from bila_sim.errors import BilaError, MissingDependencyError
+from bila_sim.errors import BilaError, MissingDependencyError, UnknownNameError
 from bila_sim.facts import Outcome, is_collision
 from bila_sim.language.grammar import describe
 from bila_sim.language.parse import predicted_kinds, primary_object
@@ -165,7 +165,7 @@ def test_bad_inputs_name_the_first_bad_key(predictions, references, message):
 
 
 def test_unknown_language_is_refused():
-    with pytest.raises(ValueError, match="'fr'"):
+    with pytest.raises(UnknownNameError, match="unknown caption language 'fr'"):
         CaptionScorer().score({"a": "x"}, {"a": ["x"]}, lang="fr")
 
 

@@ -174,6 +174,7 @@ import os, time
 from pathlib import Path
 from bila_sim.data import connect_ray, ray_backend
 
+
 def dies_until(job, workdir, tick):  # its process dies (as if killed) on its first `deaths` attempts
     counter, deaths = job
     attempt = int(counter.read_text()) if counter.exists() else 0

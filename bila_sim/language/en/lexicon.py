@@ -1259,6 +1259,11 @@ CAUSAL_JOINERS = (
 )
 """Joiners that say the previous clause caused this one: only for an evidenced cause it states."""
 
+CLAUSE_WORDS = ("and then", "and", "while", "so", "which", "then", "but", "because", "since")
+"""Words that start a new clause, where the joiners above (and a model's sentences in their image)
+chain one, with or without a comma: where the lenient reader cuts a sentence into clauses, besides
+at every comma."""
+
 
 # ---- the data card's template captions --------------------------------------------------------
 

@@ -40,6 +40,7 @@ _JOINERS = sorted({t.split("{np}")[0] for t in (*lexicon.NEUTRAL_JOINERS, *lexic
                   | {", which will then ", ", which will ", " and then ", " and "}
                   | {t.split("{s}")[0] for t in lexicon.SAFE_THEN}, key=len, reverse=True)
 _SPLIT = re.compile("(" + "|".join(re.escape(j) for j in _JOINERS) + ")")
+_CLAUSE_BREAK = re.compile(r",|\b(?:" + "|".join(re.escape(w) for w in lexicon.CLAUSE_WORDS) + r")\b")
 _DEGREE = ([(w + " ", "hard") for w in lexicon.HARD_PRE] + [(w + " ", "light") for w in lexicon.LIGHT_PRE])
 _DEGREE_POST = ([(w, "hard") for w in lexicon.HARD_POST] + [(w, "light") for w in lexicon.LIGHT_POST])
 
@@ -50,9 +51,9 @@ def fold(text: str) -> str:
 
 
 def clauses(text: str) -> list[str]:
-    """The clauses of ``text`` (folded, the final stop dropped, cut at the realiser's joiners) that have
-    their own future verb ("the mug will topple over"), spaces normalised."""
-    pieces = (" ".join(p.split()) for p in _SPLIT.split(fold(text).rstrip(".")) if p not in _JOINERS)
+    """The clauses of ``text`` (folded, the final stop dropped, cut at commas and `lexicon.CLAUSE_WORDS`)
+    that have their own future verb ("the mug will topple over"), spaces normalised."""
+    pieces = (" ".join(p.split()) for p in _CLAUSE_BREAK.split(fold(text).rstrip(".")))
     return [p for p in pieces if " will " in f" {p} "]
 
 
