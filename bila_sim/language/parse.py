@@ -36,8 +36,21 @@ def caption_facts(text: str, lang: str) -> tuple[str, ...]:
 
 def mentioned_objects(text: str, lang: str) -> set[str]:
     """Catalogue names of the objects a caption mentions, longest display name first, so that
-    the words of one name are never counted again as part of another."""
-    return get(lang).mentions(text)
+    the words of one name are never counted again as part of another (each is blanked once found)."""
+    language = get(lang)
+    rest, found = language.fold(text), set()
+    for name, pattern in _mention_patterns(language):
+        rest, n = pattern.subn("#", rest)
+        if n:
+            found.add(name)
+    return found
+
+
+@cache
+def _mention_patterns(language: Language) -> tuple[tuple[str, re.Pattern[str]], ...]:
+    """Every catalogue object with the pattern of its display name (`Language.name_pattern`), longest first."""
+    by_length = sorted((o.name for o in OBJECTS), key=lambda n: -len(language.display_name(n)))
+    return tuple((n, re.compile(language.name_pattern(language.display_name(n)))) for n in by_length)
 
 
 @cache

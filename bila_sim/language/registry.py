@@ -64,14 +64,12 @@ class Language:
     `bila_sim.language.reading.CaptionParseError` for any other)."""
     fold: Callable[[str], str]
     """How the lenient readers normalise text before matching phrases (English lower-cases it)."""
-    mentions: Callable[[str], set[str]]
-    """Catalogue names of the objects a (folded or not) sentence mentions, read leniently."""
     clauses: Callable[[str], list[str]]
     """The clauses with a subject and verb of their own that a sentence says, cut where the realiser's
     joiners start one (what the error analysis counts repeats of; [] where the language does not cut)."""
     name_pattern: Callable[[str], str]
-    """A regex that finds a display name in folded text (English: a whole word, plural or not), for
-    the browse site's highlighting."""
+    """A regex that finds a display name in folded text (English: a whole word, plural or not): how
+    the lenient readers find the objects a sentence names, and the browse site highlights them."""
     phrase_groups: Callable[[], list[PhraseGroup]]
     """The lexicon's outcome phrases as lenient regexes, for `bila_sim.language.parse.outcome_phrases`."""
     tokens: Callable[[str], list[str]]

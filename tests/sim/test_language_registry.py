@@ -91,7 +91,6 @@ _BOARDS = {said: code for code, words in lexicon.BOARD.items() for said in words
 _ATTRIBUTES = ({w: ("colour", k) for k, w in lexicon.COLOUR.items()}
                | {w: ("material", k) for k, w in lexicon.MATERIAL.items()}
                | {w: ("size", k) for k, ws in lexicon.SIZE.items() for w in ws})
-_OBJECT_NAMES = {o.name for o in OBJECTS}
 
 
 def obstacle(refs: Refs, i: int, x: str, first: str, again: bool) -> str:
@@ -164,10 +163,6 @@ def fold(text: str) -> str:
     return text
 
 
-def mentions(text: str) -> set[str]:
-    return {name for said, name in _NAMES.items() if name in _OBJECT_NAMES and f"[{said}" in text}
-
-
 def phrase_groups():
     groups = [([(re.escape(said), len(said))], {"hit" if kind == "knocks" else kind})
               for kind, said in lexicon.VERBS.items()]
@@ -176,7 +171,7 @@ def phrase_groups():
 
 LANGUAGE = Language(
     code="pl", name="Pig Latin", lexicon=lexicon, display_name=lexicon.NAMES.__getitem__,
-    obstacle=obstacle, sentence=sentence, read=read, fold=fold, mentions=mentions, clauses=lambda text: [],
+    obstacle=obstacle, sentence=sentence, read=read, fold=fold, clauses=lambda text: [],
     name_pattern=re.escape, phrase_groups=phrase_groups, tokens=str.split, separator=" ",
     templates=Templates(lexicon.TEMPLATE, lexicon.OBSTACLE_TEMPLATE, lexicon.CONSEQUENCES))
 '''

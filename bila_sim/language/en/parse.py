@@ -1,4 +1,4 @@
-"""English facts from English sentences, exactly (`read`) and leniently (`mentions`, `phrase_groups`).
+"""English facts from English sentences, exactly (`read`) and leniently (`phrase_groups`, `clauses`, `name_pattern`).
 
 The inverse of `bila_sim.language.en.realise`, compiled from the same lexicon.
 `read` lower-cases the sentence, drops a hedge, replaces every noun phrase by
@@ -33,7 +33,6 @@ from bila_sim.language.reading import (
     place,
 )
 from bila_sim.language.registry import Language, PhraseGroup, get
-from bila_sim.world.catalog import OBJECTS
 
 _JOINERS = sorted({t.split("{np}")[0] for t in (*lexicon.NEUTRAL_JOINERS, *lexicon.SEQUENCE_JOINERS,
                                                  *lexicon.CAUSAL_JOINERS)}
@@ -273,26 +272,6 @@ def _safe(head: str, cl: Clauses) -> bool:
 
 
 # ---- lenient readers for model outputs ---------------------------------------------------------
-
-
-def _pattern(name: str) -> re.Pattern[str]:
-    """A display name as a whole word, plural allowed ("apple", "apples", not "pineapple")."""
-    return re.compile(r"(?<![a-z'])" + re.escape(lexicon.display_name(name).lower()) + r"(?:e?s)?(?![a-z])")
-
-
-_BY_LENGTH = sorted((o.name for o in OBJECTS), key=lambda n: -len(lexicon.display_name(n)))
-_PATTERNS = {n: _pattern(n) for n in _BY_LENGTH}
-
-
-def mentions(text: str) -> set[str]:
-    """Catalogue names of the objects a sentence mentions, as whole words, longest name first
-    (`bila_sim.language.parse.mentioned_objects`)."""
-    rest, found = text.lower(), set()
-    for name in _BY_LENGTH:
-        rest, n = _PATTERNS[name].subn("#", rest)
-        if n:
-            found.add(name)
-    return found
 
 
 def _lenient(template: str) -> tuple[str, int]:

@@ -7,7 +7,7 @@ from bila_sim.language.registry import Language, Templates
 LANGUAGE = Language(
     code="ja", name="Japanese", lexicon=lexicon, display_name=lexicon.display_name,
     obstacle=realise.obstacle, sentence=realise.sentence, read=parse.read, fold=parse.fold,
-    mentions=parse.mentions, clauses=parse.clauses, name_pattern=parse.name_pattern,
+    clauses=parse.clauses, name_pattern=parse.name_pattern,
     phrase_groups=parse.phrase_groups, tokens=japanese_tokens, separator="",
     templates=Templates(lexicon.TEMPLATE, lexicon.OBSTACLE_TEMPLATE, lexicon.CONSEQUENCES))
 """Japanese as `bila_sim.language` registers it."""

@@ -1,4 +1,4 @@
-"""Japanese facts from Japanese sentences, exactly (`read`) and leniently (`mentions`, `phrase_groups`).
+"""Japanese facts from Japanese sentences, exactly (`read`) and leniently (`phrase_groups`, `name_pattern`).
 
 The inverse of `bila_sim.language.ja.realise`, compiled from the same lexicon.
 `read` drops a hedge and the 。, replaces every noun phrase by a token
@@ -34,7 +34,6 @@ from bila_sim.language.reading import (
     place,
 )
 from bila_sim.language.registry import Language, PhraseGroup, get
-from bila_sim.world.catalog import OBJECTS
 
 _ANAPHORS = ("その", "同じ")
 """Determiners that point back to the last instance of a name said."""
@@ -217,22 +216,6 @@ def _safe(seg: str, cl: Clauses) -> bool:
 
 
 # ---- lenient readers for model outputs ---------------------------------------------------------
-
-_BY_LENGTH = sorted((o.name for o in OBJECTS), key=lambda n: -len(lexicon.display_name(n)))
-
-
-def mentions(text: str) -> set[str]:
-    """Catalogue names of the objects a sentence mentions, longest name first, each name's
-    characters blanked once found (`bila_sim.language.parse.mentioned_objects`)."""
-    rest, found = text, set()
-    for name in _BY_LENGTH:
-        said = lexicon.display_name(name)
-        n = rest.count(said)
-        rest = rest.replace(said, "#")
-        if n:
-            found.add(name)
-    return found
-
 
 def _lenient(pred: lexicon.Verb) -> tuple[str, int]:
     comp, verb, cls = pred
