@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from bila_model.devices import module_device
 from bila_model.inputs import CaptionData, EpisodeArrays, batches, image_tensors, pixel_inputs, scene_inputs
 from bila_model.models.cam import CAM_INPUTS, CollisionAttentionModel
 from bila_model.vocab import Vocabulary
@@ -20,7 +21,7 @@ def cam_features(cam: CollisionAttentionModel, arrays: EpisodeArrays, rows: np.n
                  batch_size: int = 64) -> dict[str, torch.Tensor]:
     """The frozen CAM's `CAM_INPUTS` for ``rows`` (float16, in CPU memory), computed in fp32 on the CAM's
     device (`CollisionAttentionModel.captioner_inputs`)."""
-    device = next(cam.parameters()).device
+    device = module_device(cam)
     out: dict[str, list] = {k: [] for k in CAM_INPUTS}
     for r in batches(len(rows), batch_size, None):
         for key, value in cam.captioner_inputs(image_tensors(arrays, rows[r], device)).items():

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from bila_model.vocab import BOS, PAD
 from bila_sim import DatasetDir, DatasetError, EpisodeRecord, Outcome, touched_obstacles
 from bila_sim.data import ShardReader
-from bila_sim.files import replacing, write_text
+from bila_sim.files import is_temporary, replacing, write_text
 from bila_sim.language import codes
 from bila_sim.world import obstacles as obstacle_catalogue
 
@@ -194,7 +194,7 @@ def _covering_cache(data: DatasetDir, size: int, wanted: set[int] | None) -> Pat
         return None
     best: tuple[int, Path] | None = None
     for candidate in sorted((data.path / ".cache").glob(f"arrays-{size}-*.npz")):
-        if ".tmp" in candidate.name:  # a cache another process is writing (`replacing`)
+        if is_temporary(candidate):  # a cache another process is writing
             continue
         with np.load(candidate) as z:  # an npz reads one member at a time: the index alone is cheap
             held = {int(k) for k in z["index"]}

@@ -104,6 +104,7 @@ from bila_model.runs import (
 from bila_model.vocab import PAD, Vocabulary
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import PIPELINES
+from bila_sim.files import write_text
 from bila_sim.language import tokenize
 
 Batch = dict[str, torch.Tensor]
@@ -248,7 +249,7 @@ def fit(model: torch.nn.Module, run: Path, options: TrainOptions, n_train: int,
     if not history.stopped and len(history.epochs) >= options.epochs:
         history.stopped = f"reached {options.epochs} epochs"
     if main and history.stopped:
-        (run / "history.json").write_text(json.dumps(asdict(history), indent=1) + "\n", encoding="utf-8")
+        write_text(run / "history.json", json.dumps(asdict(history), indent=1) + "\n")
     return history
 
 
@@ -409,7 +410,7 @@ def train_cam(data_dir: str | Path, run: str | Path, options: TrainOptions, limi
             return early
         with torch.no_grad():
             metrics = cam_metrics(model, arrays, rows["test"], options.batch_size)
-        (run / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
+        write_text(run / "metrics.json", json.dumps(metrics, indent=1) + "\n")
         return metrics
 
 
@@ -482,7 +483,7 @@ def train_captioner(data_dir: str | Path, cam_run: str | Path | None, run: str |
         finished = on_main(context, finished_run, run, method)
         if finished is not None:
             return finished
-        on_main(context, (run / "vocab.json").write_text, vocab.to_json() + "\n", encoding="utf-8")
+        on_main(context, write_text, run / "vocab.json", vocab.to_json() + "\n")
         data = {p: caption_data(arrays, cam, parts[p], vocab, lang) for p in ("train", "val")}
         val_batches = list(batches(len(data["val"].index), options.batch_size, None))
 

@@ -45,6 +45,11 @@ def replacing(path: str | Path, suffix: str = "") -> Iterator[Path]:
             tmp.unlink()
 
 
+def is_temporary(path: str | Path) -> bool:
+    """Whether ``path`` is a file that `replacing` is still writing (or an interrupted one left)."""
+    return ".tmp-" in Path(path).name
+
+
 def write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through `replacing`."""
     with replacing(path) as tmp:

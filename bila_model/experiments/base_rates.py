@@ -38,6 +38,7 @@ from bila_model.metrics import HEADLINE_METRICS, CaptionScorer, GroundTruth, gro
 from bila_sim import ConfigError, DatasetDir
 from bila_sim.data import EpisodeSummary, ShardReader, baseline_captions, blind_choice, load_facts
 from bila_sim.facts import TARGET_ID
+from bila_sim.files import write_text
 from bila_sim.language import MAJOR, codes, primary_object, template_caption
 
 ROWS = ("oracle", "template", "majority", "geometric", "blind")
@@ -165,7 +166,7 @@ def write_base_rates(result: dict, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = out / f"base-rates-{result['pipeline']}-{result['split']}"
-    stem.with_suffix(".json").write_text(json.dumps(result, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+    write_text(stem.with_suffix(".json"), json.dumps(result, indent=1, ensure_ascii=False) + "\n")
     path = stem.with_suffix(".md")
-    path.write_text(base_rates_markdown(result), encoding="utf-8")
+    write_text(path, base_rates_markdown(result))
     return path

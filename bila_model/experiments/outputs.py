@@ -119,8 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bila-model: error: {error}", file=sys.stderr)
         return 2
     run, cam = Path(args.run), read_cam(args.run, args.split)  # else the first evaluation's categories
-    episodes = len(cam if cam is not None else read_categories(run, evaluation_names(run, args.split)[0]))
-    print(f"wrote {', '.join(str(p) for p in paths)}: {episodes} episodes, {len(paths) - 1} evaluation(s) "
+    names = evaluation_names(run, args.split)
+    episodes = len(cam) if cam is not None else len(read_categories(run, names[0]) or []) if names else 0
+    print(f"wrote {', '.join(str(p) for p in paths)}: {episodes} episodes, {len(names)} evaluation(s) "
           f"categorised, in {time.perf_counter() - start:.1f} s")
     return 0
 

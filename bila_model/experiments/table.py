@@ -71,6 +71,7 @@ from bila_model.runs import load_captioner
 from bila_model.train import train_cam, train_captioner
 from bila_sim import DatasetDir
 from bila_sim.data import Metrics, read_metrics, read_predictions
+from bila_sim.files import write_text
 
 SWEEP_LAMBDA = (0.1, 0.25, 0.5, 0.75)
 SWEEP_TEMPERATURE = (1.0, 10.0, 100.0, 1000.0)
@@ -119,7 +120,7 @@ def _stage_clock(spec: TableSpec, stage: str) -> Iterator[None]:
         seconds = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
         seconds[stage] = seconds.get(stage, 0.0) + time.perf_counter() - start
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(seconds, indent=1) + "\n", encoding="utf-8")
+        write_text(path, json.dumps(seconds, indent=1) + "\n")
 
 
 # ---- stage 1: training --------------------------------------------------------------------
@@ -204,7 +205,7 @@ class _ValScorer:
         metrics, _, _ = score_split(model, vocab, store, self.splits[config["cam_run"]], options, LANG, self.scorer)
         self.rows.append({**made, **{k: metrics[k] for k in METRICS}})
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.path.write_text(json.dumps(self.rows, indent=1) + "\n", encoding="utf-8")
+        write_text(self.path, json.dumps(self.rows, indent=1) + "\n")
         tqdm.write(f"val {row.name} {options}: CIDEr-D {metrics['CIDEr-D']:.2f}")
         return metrics["CIDEr-D"]
 
@@ -243,7 +244,7 @@ def sweep_knn(spec: TableSpec) -> dict:
     chosen = {"knn": {"lam": best.lam, "temperature": best.temperature, "k": best.k}, "beam": best.beam,
               "grid": grid, "weights": score.weights[FULL.name], "rows": score.rows, "selected_on": selected_on}
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(chosen, indent=1) + "\n")
     return chosen
 
 
@@ -267,7 +268,7 @@ def sweep(spec: TableSpec) -> dict:
             beams[row.name] = max(by_beam, key=lambda b: (by_beam[b], -b))
     chosen = {"knn": knn["knn"], "grid": knn["grid"], "beams": list(SWEEP_BEAM), "beam": beams, "weights": weights,
               "rows": score.rows, "selected_on": knn["selected_on"]}
-    path.write_text(json.dumps(chosen, indent=1) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(chosen, indent=1) + "\n")
     return chosen
 
 
@@ -380,7 +381,7 @@ def knn_diagnosis(spec: TableSpec, knn: dict) -> dict:
     n = sums.pop("tokens")
     result = {"tokens": int(n), **{k: v / n for k, v in sums.items()}, "knn": knn, "weights": weights,
               "selected_on": _selected_on(spec)}
-    path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(result, indent=1) + "\n")
     return result
 
 

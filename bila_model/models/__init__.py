@@ -32,14 +32,10 @@ class CaptionerSpec:
     """It decodes with the NNCM's kNN datastore, built after training (`bila_model.models.knn`)."""
 
 
-def _nnfcm(use_cam: bool) -> Callable[[CaptionerConfig], CaptionModel]:
-    return lambda config: NNFCM(dataclasses.replace(config, use_cam=use_cam))
-
-
 CAPTIONERS: dict[str, CaptionerSpec] = {
-    "nnfcm": CaptionerSpec(_nnfcm(True), datastore=True),
-    "nnfcm-no-nncm": CaptionerSpec(_nnfcm(True)),  # NNFCM decoded without its datastore (lambda = 0)
-    "nnfcm-no-cam": CaptionerSpec(_nnfcm(False), reads_cam=False, datastore=True),
+    "nnfcm": CaptionerSpec(NNFCM, datastore=True),
+    "nnfcm-no-nncm": CaptionerSpec(NNFCM),  # NNFCM decoded without its datastore (lambda = 0)
+    "nnfcm-no-cam": CaptionerSpec(NNFCM, reads_cam=False, datastore=True),
     "rfcm": CaptionerSpec(RFCM),
     "sat": CaptionerSpec(SAT),
 }
@@ -59,9 +55,11 @@ def check_method(method: str) -> None:
 
 
 def build_captioner(method: str, config: CaptionerConfig) -> CaptionModel:
-    """The model of ``method`` (`CAPTIONERS`)."""
+    """The model of ``method`` (`CAPTIONERS`), its visual tokens read from the CAM or from the images
+    as its spec says."""
     check_method(method)
-    return CAPTIONERS[method].build(config)
+    spec = CAPTIONERS[method]
+    return spec.build(dataclasses.replace(config, use_cam=spec.reads_cam))
 
 
 __all__ = ["CAMLESS_METHODS", "CAPTIONERS", "KNN_METHODS", "METHODS", "NNFCM", "RFCM", "SAT", "CamConfig",

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Protocol
 import torch
 from torch.nn import functional as F
 
-from bila_model.vocab import PAD
+from bila_model.vocab import MAX_TOKENS, PAD
 
 if TYPE_CHECKING:  # only the type: a shard's methods do the collectives
     from bila_model.distributed import Shard
@@ -27,7 +27,7 @@ class CaptionerConfig:
     ff: int = 256  # hidden size of each feed-forward block
     n_encoder: int = 2  # CAIE layers (the paper's N_I)
     n_decoder: int = 2  # CAMD layers (the paper's N_d)
-    max_len: int = 64  # positions of the text embedding (longest caption, with <bos> / <eos>)
+    max_len: int = MAX_TOKENS  # positions of the text embedding (longest caption, with <bos> / <eos>)
     dropout: float = 0.1
     use_cam: bool = True  # False: the "w/o CAM" ablation, tokens from the images, no CAM at all
     lambda_ce: float = 0.9  # weight of the cross-entropy in the loss (the paper's)

@@ -34,6 +34,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from bila_sim.files import replacing
+
 FORMAT = "bila-knn-datastore"
 FORMAT_VERSION = 1
 DEFAULT_CHUNK = 65536
@@ -111,11 +113,13 @@ class Datastore:
     # -- persistence -------------------------------------------------------------------------
 
     def save(self, path: str | Path) -> None:
-        """Write keys, values and the metadata that :meth:`load` checks, as plain tensors."""
-        torch.save({
-            "format": FORMAT, "version": FORMAT_VERSION, "dim": self.dim, "vocab_size": self.vocab_size,
-            "count": len(self), "keys": self.keys.cpu(), "values": self.values.cpu(),
-        }, path)
+        """Write keys, values and the metadata that :meth:`load` checks, as plain tensors, through a
+        temporary file (a run whose ``datastore.pt`` exists counts as finished, so it must be whole)."""
+        with replacing(path) as tmp:
+            torch.save({
+                "format": FORMAT, "version": FORMAT_VERSION, "dim": self.dim, "vocab_size": self.vocab_size,
+                "count": len(self), "keys": self.keys.cpu(), "values": self.values.cpu(),
+            }, tmp)
 
     @classmethod
     def load(

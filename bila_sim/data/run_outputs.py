@@ -23,6 +23,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from bila_sim.data.splits import PARTS
 from bila_sim.errors import BilaError
 from bila_sim.files import write_text
 
@@ -88,6 +89,13 @@ def evaluation_names(run: str | Path, split: str | None = None) -> list[str]:
     """The names of the evaluations in ``run`` (of ``split`` only, when given), sorted."""
     pattern = f"predictions-{split}-*.json" if split else "predictions-*.json"
     return [p.stem[len("predictions-"):] for p in sorted(Path(run).glob(pattern))]
+
+
+def evaluation_split(name: str) -> str:
+    """The split (``train``, ``val``, ``test``) that evaluation ``name`` scores: its first part, or its
+    second for ``{pipeline}-{split}-{tag}``."""
+    first, _, rest = name.partition("-")
+    return first if first in PARTS or not rest else rest.partition("-")[0]
 
 
 def read_run_config(run: str | Path) -> dict:

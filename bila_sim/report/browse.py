@@ -27,6 +27,7 @@ from bila_sim.data.run_outputs import (
     cam_path,
     categories_path,
     evaluation_names,
+    evaluation_split,
     metrics_path,
     predictions_path,
     read_cam,
@@ -134,7 +135,7 @@ def read_run(run: str | Path, taken: set[str] | None = None) -> list[RunEvaluati
     taken = taken if taken is not None else set()
     out = []
     for name in evaluation_names(run):
-        split = name.split("-")[0]
+        split = evaluation_split(name)
         rows = read_predictions(run, name)
         predictions = {r.episode: r.prediction for r in rows}
         references = {r.episode: r.references for r in rows}

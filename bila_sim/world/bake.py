@@ -126,7 +126,7 @@ def bake(out_dir: Path) -> tuple[int, int, int]:
         if stale.name not in files:
             stale.unlink()
     for name, data in files.items():
-        (mesh_dir / name).write_bytes(data)
+        write_bytes(mesh_dir / name, data)
     manifest = json.dumps({"format": FORMAT_VERSION, "objects": objects},
                           sort_keys=True, indent=1) + "\n"
     write_bytes(out_dir / MANIFEST, manifest.encode("ascii"))

@@ -217,7 +217,9 @@ def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return fixed_sum(a * b)
     left = a[None, :] if a.ndim == 1 else a
     right = b[:, None] if b.ndim == 1 else b
-    out = fixed_sum(left[..., :, :, None] * right[..., None, :, :], axis=-2)
+    out = left[..., :, 0, None] * right[..., None, 0, :]  # `fixed_sum`'s order, one k at a time
+    for k in range(1, left.shape[-1]):
+        out = out + left[..., :, k, None] * right[..., None, k, :]
     if a.ndim == 1:
         out = out[..., 0, :]
     if b.ndim == 1:

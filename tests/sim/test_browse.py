@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from bila_sim.data import DatasetDir
+from bila_sim.data.run_outputs import evaluation_split
 from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_KINDS, OUTCOME_VERBS, Outcome
 from bila_sim.language import Caption
@@ -352,3 +353,8 @@ def test_markup_in_the_data_shows_as_text_in_chromium(browser, server, hostile_s
         assert browser.execute_script("return window.pwned === undefined")
         assert HOSTILE in browser.find_element(By.TAG_NAME, "body").text
         assert _errors(browser) == []
+
+
+def test_an_evaluation_of_another_pipeline_is_read_with_its_split():
+    assert [evaluation_split(n) for n in ("test-beam1", "val-beam3", "caption_mixed-test-beam1",
+                                          "test-table-nnfcm")] == ["test", "val", "test", "test"]

@@ -158,6 +158,7 @@ def _vp(vp: str) -> tuple[tuple[str, ...], str | None, str | None, str | None]:
     raise CaptionParseError(f"not a verb phrase: {vp!r}")
 
 
+@cache
 def _frame(template: str) -> str:
     """An opening / tail / safe template as a regex: {t}, {r}, {o} tokens, {p} a place."""
     en = _language()

@@ -109,6 +109,7 @@ def _slots(template: str) -> str:
     return regex.replace(re.escape("{d}"), alt(dests(_language())))
 
 
+@cache
 def _frame(template: str) -> str:
     """An opening / safe template as a regex: {t}, {r}, {o} tokens, {p} a place."""
     boards = alt(w for ws in lexicon.BOARD.values() for w in ws)
@@ -119,6 +120,7 @@ def _frame(template: str) -> str:
     return regex.replace(re.escape("{p}"), rf"(?P<p>{alt(dests(_language()))}(?:の{boards})?)")
 
 
+@cache
 def _forms(verb: str, cls: str) -> str:
     renyou, te = conjugate(verb, cls)
     return alt({verb, renyou, te, renyou + "ます"})
