@@ -65,8 +65,10 @@ def write_video(frames: Iterable[np.ndarray], out: str | Path, fps: int = FPS, q
         raise MissingDependencyError(f"this PyAV's FFmpeg has none of the encoders {', '.join(CODECS[suffix])}; "
                                      "install the PyAV wheel from PyPI")
     count, size, stream = 0, None, None
-    # bitexact: no random segment ids or creation times, so the same frames give the same file
-    # bytes; MP4 also writes its index first, to play while loading.
+    # bitexact: no random segment ids or creation times, so the same frames give the same WebM
+    # file (the site's clips). libx264's MP4 is not always the same bytes: its first encode in a
+    # process that had decoded a video came out 8 bytes longer. MP4 writes its index first, to
+    # play while loading.
     muxer = {"fflags": "+bitexact", **({"movflags": "+faststart"} if suffix == ".mp4" else {})}
     with replacing(out, suffix) as tmp, av.open(str(tmp), "w", format=suffix[1:], options=muxer) as container:
         for frame in frames:
