@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -270,14 +271,19 @@ def obstacle_cues(placement: np.ndarray, segmentation: np.ndarray, depth: np.nda
         for slot in np.flatnonzero(box_mask[i]):
             x1, y1, x2, y2 = boxes[i, slot]
             w, h = (x2 - x1) / 2, (y2 - y1) / 2
-            inside = np.clip(np.round([x1, y1, x2, y2]).astype(int), 0, size)
-            near = np.clip(np.round([x1 - w, y1 - h, x2 + w, y2 + h]).astype(int), 0, size)
+            inside, near = _pixel_box(x1, y1, x2, y2, size), _pixel_box(x1 - w, y1 - h, x2 + w, y2 + h, size)
             inst = obstacle_ids[i, slot]
             cues[i, slot] = (per_id[inst] / total[i],
                              weight[i, inside[1]:inside[3], inside[0]:inside[2]].sum() / total[i],
                              weight[i, near[1]:near[3], near[0]:near[2]].sum() / total[i],
                              count[inst] / size ** 2, depth_of[inst] - under if count[inst] else 0.0)
     return cues
+
+
+def _pixel_box(x1: float, y1: float, x2: float, y2: float, size: int) -> np.ndarray:
+    """The whole pixels a box (x2, y2 exclusive, maybe at half pixels once scaled) covers, clipped to
+    the image: rounding 48.5 down to 48 would leave out the row of the mask that reaches it."""
+    return np.clip([math.floor(x1), math.floor(y1), math.ceil(x2), math.ceil(y2)], 0, size).astype(int)
 
 
 def obstacle_inputs(arrays: EpisodeArrays, rows: np.ndarray) -> dict[str, torch.Tensor]:

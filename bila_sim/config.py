@@ -4,7 +4,7 @@ The file is a JSON object with up to five sections, every key optional::
 
     {
       "scene":  {"n_obstacles": [2, 8], "obstacle_pool": null, "room": null, "destination": null,
-                 "target": null, "image_size": 224, "settle_seconds": 0.5},
+                 "target": null, "duplicate_share": 0.2, "image_size": 224, "settle_seconds": 0.5},
       "policy": {"candidates": 64, "temperature": 0.05, "risk_mix": 0.8},
       "motion": {"approach_speed": 0.4, "settle_seconds": 0.7, ...},
       "attention": {"provider": "geometric", "sigma": 0.03, "cam_run": null},

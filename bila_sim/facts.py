@@ -61,7 +61,10 @@ class Outcome:
     ``evidence`` is the index (in the episode's contact events) of the contact that
     shows the cause: it begins no later than ``step`` and involves ``subject``; its
     impulse is copied to ``impulse``. -1 and 0.0 when no contact shows it: then the
-    captions join the two with a neutral word, never a causal one."""
+    captions join the two with a neutral word, never a causal one.
+
+    ``speed`` (interactions only, else 0.0): how much faster the touched object moved
+    just after the contact began than before it (m/s), what degree words are said from."""
 
     kind: str
     subject: int
@@ -70,6 +73,7 @@ class Outcome:
     cause: int
     evidence: int = -1
     impulse: float = 0.0
+    speed: float = 0.0
 
     @property
     def evidenced(self) -> bool:
@@ -85,8 +89,11 @@ class Thing:
     ``position`` is the centre of the object's bounding box in the head camera's frame
     (x right, y down, z forward along the optical axis; metres). ``board`` is the
     destination board it stands on (0 the lowest; -1 for the target, in the hand);
-    ``edge_distance`` the distance from its footprint to the board's front or side edge
-    (metres; inf for the target); ``pixels`` how many pixels of it the head camera sees.
+    ``edge_distance`` the distance from its footprint to the nearest open side of the
+    board's top, where it could fall off (metres; inf for the target); ``pixels`` how many
+    pixels of it the head camera sees; ``footprint`` where it stands on the board, in the
+    world (x, y of its base's centre in metres, yaw in radians; its extent is the
+    catalogue size): "next to" and "between" are said from the gaps between footprints.
     """
 
     id: int
@@ -95,6 +102,7 @@ class Thing:
     board: int
     edge_distance: float
     pixels: int
+    footprint: tuple[float, float, float]
 
 
 def is_collision(outcomes: Sequence[Outcome]) -> bool:

@@ -16,17 +16,22 @@ from bila_sim.world import catalog
 def things_of(names: dict[int, str], seed: int = 0) -> tuple[Thing, ...]:
     """The target in the hand and the obstacles spread over the board, all visible, 15 cm apart in x."""
     rng = np.random.default_rng(seed)
-    out = [Thing(TARGET_ID, names[TARGET_ID], (-0.8, 0.0, 0.7), -1, float("inf"), 0)]
+    out = [Thing(TARGET_ID, names[TARGET_ID], (-0.8, 0.0, 0.7), -1, float("inf"), 0, (-0.8, 0.7, 0.0))]
     for k, i in enumerate(sorted(i for i in names if i >= FIRST_OBSTACLE_ID)):
-        out.append(Thing(i, names[i], (-0.4 + 0.15 * k, 0.1, float(rng.uniform(0.7, 1.1))), 0,
-                         float(rng.uniform(0.0, 0.2)), 900))
+        x, z = -0.4 + 0.15 * k, float(rng.uniform(0.7, 1.1))  # the board's x, y are the camera's x, z
+        out.append(Thing(i, names[i], (x, 0.1, z), 0, float(rng.uniform(0.0, 0.2)), 900, (x, z, 0.0)))
     return tuple(out)
 
 
 def with_evidence(outcomes: list[Outcome], impulse: float = 0.5) -> list[Outcome]:
     """The outcomes with every cause evidenced (as the simulator records it when contacts show it)."""
     return [Outcome(o.kind, o.subject, o.object, o.step, o.cause, 0 if o.cause >= 0 else -1,
-                    impulse if o.cause >= 0 else 0.0) for o in outcomes]
+                    impulse if o.cause >= 0 else 0.0, o.speed) for o in outcomes]
+
+
+def _jolt(rng: np.random.Generator) -> float:
+    """A struck object's speed change (m/s), from still to a hard knock."""
+    return float(rng.choice([0.0, 0.02, 0.15, 0.3, 0.9]))
 
 
 def random_episode(rng: np.random.Generator) -> tuple[list[Outcome], dict[int, str]]:
@@ -47,13 +52,13 @@ def random_episode(rng: np.random.Generator) -> tuple[list[Outcome], dict[int, s
             mover = sorted(first_touch)[int(rng.integers(len(first_touch)))]
             struck = untouched[int(rng.integers(len(untouched)))]
             first_touch[struck] = len(outcomes)
-            outcomes.append(Outcome("knocks", mover, struck, step, first_touch[mover]))
+            outcomes.append(Outcome("knocks", mover, struck, step, first_touch[mover], speed=_jolt(rng)))
             continue
         agent, other = AGENTS[int(rng.integers(3))], ids[int(rng.integers(len(ids)))]
         if any(o.kind == "hit" and (o.subject, o.object) == (agent, other) for o in outcomes):
             continue
         first_touch.setdefault(other, len(outcomes))
-        outcomes.append(Outcome("hit", agent, other, step, -1))
+        outcomes.append(Outcome("hit", agent, other, step, -1, speed=_jolt(rng)))
     if rng.random() < 0.3:
         under = ids[int(rng.integers(len(ids)))]
         hit = next((i for i, o in enumerate(outcomes) if o.kind == "hit" and o.subject == TARGET_ID

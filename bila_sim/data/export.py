@@ -15,7 +15,7 @@ millimetres, 0 where nothing was hit), the scalars and strings of the schema, th
 as 3x3 / 4x4 arrays, the captions (all, with their ``stated`` outcomes and canonical
 ``facts``, and per language), and the outcome, instance and event lists with the field
 names of `bila_sim.Outcome`, `InstanceRecord` and `ContactEvent` (schema 2: evidence and
-impulses, each object's head-camera position, board and edge distance). ``model_xml`` and
+impulses, each object's head-camera position, board, edge distance and footprint). ``model_xml`` and
 ``initial_qpos`` (for replays) stay in the bila folder.
 ``datasets`` is imported only here, when an export runs (an optional dependency).
 
@@ -119,11 +119,11 @@ def hf_features():
                          "facts": seq(value("string"))}),
         "outcomes": seq({"kind": value("string"), "subject": value("int16"), "object": value("int16"),
                          "step": value("int32"), "cause": value("int16"), "evidence": value("int16"),
-                         "impulse": value("float32")}),
+                         "impulse": value("float32"), "speed": value("float32")}),
         "instances": seq({"id": value("uint8"), "name": value("string"), "role": value("string"),
                           "box": seq(value("float32"), length=4), "pixels": value("int32"),
                           "position": seq(value("float32"), length=3), "board": value("int8"),
-                          "edge_distance": value("float32")}),
+                          "edge_distance": value("float32"), "footprint": seq(value("float32"), length=3)}),
         "events": seq({"a": value("uint8"), "b": value("uint8"), "onset": value("int32"), "offset": value("int32"),
                        "peak_force": value("float32"), "location": seq(value("float32"), length=3),
                        "impulse": value("float32")}),
@@ -161,10 +161,11 @@ def hf_row(reader: ShardReader, row: int) -> dict[str, object]:
         "captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated), "facts": list(c.facts)}
                      for c in r.captions],
         "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step, "cause": o.cause,
-                      "evidence": o.evidence, "impulse": o.impulse} for o in r.outcomes],
+                      "evidence": o.evidence, "impulse": o.impulse, "speed": o.speed} for o in r.outcomes],
         "instances": [{"id": i.id, "name": i.name, "role": i.role, "box": list(i.box) if i.box else None,
                        "pixels": i.pixels, "position": list(i.position) if i.position else None,
-                       "board": i.board, "edge_distance": i.edge_distance} for i in r.instances],
+                       "board": i.board, "edge_distance": i.edge_distance,
+                       "footprint": list(i.footprint) if i.footprint else None} for i in r.instances],
         "events": [{"a": e.a, "b": e.b, "onset": e.onset, "offset": e.offset, "peak_force": e.peak_force,
                     "location": list(e.location), "impulse": e.impulse} for e in r.events],
     })

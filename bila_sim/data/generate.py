@@ -74,7 +74,7 @@ def encode_episode(episode: Episode) -> EncodedEpisode:
     pixels = np.bincount(obs.segmentation.ravel(), minlength=256)
     things = {t.id: t for t in episode.things}
     instances = {"id": [], "name": [], "role": [], "box": [], "pixels": [], "position": [], "board": [],
-                 "edge_distance": []}
+                 "edge_distance": [], "footprint": []}
     for inst in scene.instances:
         thing = things.get(inst.id)  # the target and the obstacles; NaN / -1 / inf for the others
         instances["id"].append(inst.id)
@@ -85,6 +85,7 @@ def encode_episode(episode: Episode) -> EncodedEpisode:
         instances["position"].append(list(thing.position) if thing else [np.nan] * 3)
         instances["board"].append(thing.board if thing else -1)
         instances["edge_distance"].append(thing.edge_distance if thing else np.inf)
+        instances["footprint"].append(list(thing.footprint) if thing else [np.nan] * 3)
     encoded = EncodedEpisode(
         images={"rgb": obs.rgb, "depth": depth_to_mm(obs.depth), "segmentation": obs.segmentation,
                 "target_rgb": obs.target_rgb, "target_depth": depth_to_mm(obs.target_depth),
@@ -117,7 +118,8 @@ def encode_episode(episode: Episode) -> EncodedEpisode:
                              "step": [o.step for o in episode.outcomes],
                              "cause": [o.cause for o in episode.outcomes],
                              "evidence": [o.evidence for o in episode.outcomes],
-                             "impulse": [o.impulse for o in episode.outcomes]},
+                             "impulse": [o.impulse for o in episode.outcomes],
+                             "speed": [o.speed for o in episode.outcomes]},
                 "captions": {"lang": [c.lang for c in episode.captions], "text": [c.text for c in episode.captions],
                              "stated": [tuple(c.stated) for c in episode.captions],
                              "facts": [tuple(c.facts) for c in episode.captions]}})

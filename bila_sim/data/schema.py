@@ -11,7 +11,11 @@ name and dtype from here.
 Version 2 added the evidence of causes (event and outcome ``impulse``, outcome
 ``evidence``), each caption's canonical ``facts`` and the head-camera geometry of
 every object (instance ``position``, ``board``, ``edge_distance``), so that a stored
-episode can be captioned again; readers refuse version 1 (`bila_sim.data.shards`).
+episode can be captioned again. Version 3 added each object's ``footprint`` on its board
+(world x, y, yaw), from which "next to" and "between" are said, measured ``edge_distance``
+to the real open edge of the furniture, gave each interaction the ``speed`` change of
+what it struck (degree words) and chose causes by the strongest contact. Readers refuse
+other versions (`bila_sim.data.shards`).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import json
 
 import numpy as np
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 FORMAT = "bila-episodes"
 DEPTH_SCALE = 1000.0
 """Depth is stored as uint16 millimetres; 0 means no surface within 65.535 m."""
@@ -46,11 +50,11 @@ FIXED = {
 TABLES = {
     "instances": {"id": "uint8", "name": "str", "role": "str", "box": ("float32", (4,)),
                   "pixels": "int32", "position": ("float32", (3,)), "board": "int8",
-                  "edge_distance": "float32"},
+                  "edge_distance": "float32", "footprint": ("float32", (3,))},
     "events": {"a": "uint8", "b": "uint8", "onset": "int32", "offset_step": "int32",
                "peak_force": "float32", "location": ("float32", (3,)), "impulse": "float32"},
     "outcomes": {"kind": "str", "subject": "int16", "object": "int16", "step": "int32",
-                 "cause": "int16", "evidence": "int16", "impulse": "float32"},
+                 "cause": "int16", "evidence": "int16", "impulse": "float32", "speed": "float32"},
     "captions": {"lang": "str", "text": "str", "stated": "vlen_int16", "facts": "str_list"},
 }
 """Flat tables: column name -> dtype (or (dtype, row shape)); plus an ``offset`` column.

@@ -171,7 +171,9 @@ class InstanceRecord:
     board: int
     """Destination board an obstacle stands on (0 the lowest); -1 for every other instance."""
     edge_distance: float
-    """Metres from an obstacle's footprint to its board's front or side edge; inf for the others."""
+    """Metres from an obstacle's footprint to the nearest open side of its board's top; inf for the others."""
+    footprint: tuple[float, float, float] | None
+    """Where the target or an obstacle stands (world x, y in m, yaw in rad); None for the others."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,22 +248,23 @@ def _finite(values) -> tuple[float, ...] | None:
 
 def _instances(inst: dict[str, list]) -> tuple[InstanceRecord, ...]:
     return tuple(
-        InstanceRecord(int(i), n, r, _finite(b), int(px), _finite(pos), int(board), float(edge))
-        for i, n, r, b, px, pos, board, edge in zip(inst["id"], inst["name"], inst["role"], inst["box"],
-                                                    inst["pixels"], inst["position"], inst["board"],
-                                                    inst["edge_distance"], strict=True))
+        InstanceRecord(int(i), n, r, _finite(b), int(px), _finite(pos), int(board), float(edge), _finite(foot))
+        for i, n, r, b, px, pos, board, edge, foot in zip(inst["id"], inst["name"], inst["role"], inst["box"],
+                                                          inst["pixels"], inst["position"], inst["board"],
+                                                          inst["edge_distance"], inst["footprint"], strict=True))
 
 
 def _things(inst: dict[str, list]) -> tuple[Thing, ...]:
     """The `Thing` of every target and obstacle instance (float32 as stored, widened)."""
-    return tuple(Thing(i.id, i.name, i.position, i.board, i.edge_distance, i.pixels)
+    return tuple(Thing(i.id, i.name, i.position, i.board, i.edge_distance, i.pixels, i.footprint)
                  for i in _instances(inst) if i.role in THING_ROLES)
 
 
 def _outcomes(oc: dict[str, list]) -> tuple[Outcome, ...]:
-    return tuple(Outcome(k, int(s), int(o), int(st), int(c), int(ev), float(imp))
-                 for k, s, o, st, c, ev, imp in zip(oc["kind"], oc["subject"], oc["object"], oc["step"], oc["cause"],
-                                                    oc["evidence"], oc["impulse"], strict=True))
+    return tuple(Outcome(k, int(s), int(o), int(st), int(c), int(ev), float(imp), float(sp))
+                 for k, s, o, st, c, ev, imp, sp in zip(oc["kind"], oc["subject"], oc["object"], oc["step"],
+                                                        oc["cause"], oc["evidence"], oc["impulse"], oc["speed"],
+                                                        strict=True))
 
 
 def _events(ev: dict[str, list]) -> tuple[ContactEvent, ...]:

@@ -110,7 +110,7 @@ def check_tables(rows: dict[str, dict[str, list]]) -> str | None:
     the event it names began no later than the outcome and involves its subject,
     with the impulse the outcome stores (no evidence: impulse 0); a caption's
     ``stated`` indexes the outcomes and its ``facts`` are not empty; the target
-    and every obstacle have a finite head-camera position, the target on no
+    and every obstacle have a finite head-camera position and footprint, the target on no
     board (-1, edge distance inf), each obstacle on a board (>= 0, a finite edge
     distance); the other instances have no geometry (NaN, -1, inf).
     """
@@ -137,14 +137,15 @@ def check_tables(rows: dict[str, dict[str, list]]) -> str | None:
             return f"caption {k} states outcomes {list(stated)}, the episode has {n_outcomes}"
         if not facts:
             return f"caption {k} ({caps['text'][k]!r}) has no facts"
-    for i, role, position, board, edge in zip(inst["id"], inst["role"], inst["position"], inst["board"],
-                                              inst["edge_distance"], strict=True):
-        finite = all(math.isfinite(x) for x in position)
+    for i, role, position, board, edge, foot in zip(inst["id"], inst["role"], inst["position"], inst["board"],
+                                                    inst["edge_distance"], inst["footprint"], strict=True):
+        located, placed = (all(math.isfinite(x) for x in values) for values in (position, foot))
+        finite = located and placed
         if role not in THING_ROLES:
-            if finite or board != -1 or edge != math.inf:
+            if located or placed or board != -1 or edge != math.inf:
                 return f"instance {i} ({role}) has a position, board or edge distance; only objects have them"
         elif not finite:
-            return f"instance {i} ({role}) has no head-camera position"
+            return f"instance {i} ({role}) has no head-camera position or footprint"
         elif role == "target" and (i != TARGET_ID or board != -1 or edge != math.inf):
             return f"the target (instance {i}) must be instance {TARGET_ID}, on board -1 with edge distance inf"
         elif role == "obstacle" and (board < 0 or not math.isfinite(edge)):

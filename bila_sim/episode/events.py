@@ -46,15 +46,25 @@ obstacles that something reached (and the target) get changes of state.
 Outcomes are listed in the order they happened: by step, then interactions
 before changes of state (in `OUTCOME_KINDS` order), then in the order they were
 derived (a cause before what it caused), so "then" and "after" can be read off
-the list. Every outcome with a cause carries its evidence: the contact event
-through which the cause happened (the pair of the causing interaction's
-subject and object), the hardest of that pair's events that began no later than
-the outcome's step. For a change of state of X caused by ``hit``/``lands_on``/
-``knocks`` touching X, that is the contact between the one that touched X and
-X; for ``knocks(A, B)`` caused by the interaction that reached A, it is that
-interaction's contact with A (A moved because of it before it struck B; the
-A-B contact is the knock itself, not its cause). No such event (the change
-began before the contact did) leaves ``evidence`` -1 and ``impulse`` 0.0.
+the list.
+
+Causes follow the strongest push (`strongest_cause`): what befalls X at step s
+(a change of state, or X knocking another obstacle) is caused by the
+interaction, among those whose pair includes X, whose hardest contact that
+began no later than s has the greatest impulse, so the robot's hand that shoves
+a stapler after the target grazed it is the stapler's cause. Every outcome with
+a cause carries its evidence: that hardest contact (`evidence_event`), with its
+impulse. When no contact of X began by s (the change began before any contact
+did) the cause is the interaction that first reached X, with ``evidence`` -1 and
+``impulse`` 0.0: then captions join the two with a neutral word. So too when
+another contact of X's before s that is no outcome (two obstacles that were both
+reached brushing together) was more than `DOMINANCE` times harder than the
+evidence: no stated cause explains what happened alone.
+
+Every interaction also records ``speed``: how much faster its object moved
+within `SPEED_WINDOW` steps of the contact's onset than just before
+(`struck_speed`), the jolt a person sees. Degree words ("hard", "lightly") are
+said from it, not from impulse, which grows with how long a contact lasts.
 """
 
 from __future__ import annotations
@@ -67,12 +77,14 @@ from bila_sim.facts import (
     AGENTS,
     DESTINATION_ID,
     FIRST_OBSTACLE_ID,
+    INTERACTIONS,
     OUTCOME_KINDS,
     TARGET_ID,
     ContactEvent,
     Outcome,
 )
 from bila_sim.world.canonical import fixed_sum, libm, matmul
+from bila_sim.world.physics import TIMESTEP
 
 TIP_DEGREES = 45.0
 FALL_DROP = 0.05
@@ -89,6 +101,10 @@ TRACK_EVERY = 10
 """Poses are sampled every this many steps (20 ms): an outcome's step is that exact."""
 MERGE_GAP = 10
 """Contacts of one pair separated by at most this many steps are one event."""
+DOMINANCE = 5.0
+"""A cause is evidenced only when no other contact of its subject before it was this many times harder."""
+SPEED_WINDOW = 50
+"""Steps (0.1 s) after a contact's onset in which the struck object's speed change is measured."""
 
 
 def instance_pairs(data, geom_instance: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -221,6 +237,11 @@ class PoseTracker:
         rot = np.stack(self._rot[first:])[:, k].reshape(-1, 3, 3)
         return np.asarray(self._steps[first:]), pos, rot
 
+    def samples(self, instance_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """Steps (T,) and centre-of-mass positions (T, 3) of one instance at every sample."""
+        k = self.ids.index(instance_id)
+        return np.asarray(self._steps), np.stack(self._pos)[:, k]
+
     def end_position(self, instance_id: int) -> np.ndarray:
         """Where ``instance_id`` was at the last sample."""
         return self._pos[-1][self.ids.index(instance_id)].copy()
@@ -307,7 +328,8 @@ def derive_outcomes(events: list[ContactEvent], tracker: PoseTracker,
             # A knocks B when the robot had already reached A, and nothing had reached B.
             for mover, struck in ((e.a, e.b), (e.b, e.a)):
                 if mover in first_touch and struck not in first_touch:
-                    first_touch[struck] = add("knocks", mover, struck, e.onset, first_touch[mover])
+                    cause = strongest_cause(found, events, mover, e.onset, first_touch[mover])
+                    first_touch[struck] = add("knocks", mover, struck, e.onset, cause)
                     break
     if TARGET_ID in tracker.ids:
         on_surface = (DESTINATION_ID, TARGET_ID) in final_contacts
@@ -319,32 +341,83 @@ def derive_outcomes(events: list[ContactEvent], tracker: PoseTracker,
             hit = next((i for i, o in enumerate(found) if o[:3] == ("hit", TARGET_ID, obstacle)), -1)
             i = add("lands_on", TARGET_ID, obstacle, found[hit][3] if hit >= 0 else 0, hit)
             first_touch.setdefault(obstacle, i)
+    interactions = len(found)
     for body_id, shape, surface_z in sorted(zip(tracker.ids, tracker.shapes, tracker.surface_z, strict=True)):
-        cause = first_touch.get(body_id, -1)
+        first = first_touch.get(body_id, -1)
         if body_id == TARGET_ID:
-            cause = next((i for i, o in enumerate(found) if o[1] == TARGET_ID), -1)
-        elif cause < 0:
+            first = next((i for i, o in enumerate(found) if o[1] == TARGET_ID), -1)
+        elif first < 0:
             continue  # untouched obstacles did nothing worth saying, whatever the solver did
         for kind, step in changes_of_state(shape, *tracker.track(body_id), float(surface_z)):
             if kind != "pushed" or body_id != TARGET_ID:
+                cause = strongest_cause(found[:interactions], events, body_id, step, first)
                 add(kind, body_id, -1 if kind != "falls_off" else DESTINATION_ID, step, cause)
-    return _in_order(found, events)
+    speeds = [struck_speed(tracker, o[2], o[3]) if o[0] in INTERACTIONS and o[2] in tracker.ids else 0.0
+              for o in found]
+    return _in_order(found, events, speeds)
 
 
-def _in_order(found: list[tuple[str, int, int, int, int]], events: list[ContactEvent]) -> list[Outcome]:
+def strongest_cause(found: list[tuple[str, int, int, int, int]], events: list[ContactEvent], instance: int,
+                    step: int, fallback: int) -> int:
+    """The cause of something that befell ``instance`` at ``step``: of the interactions so far whose
+    pair includes ``instance`` (the robot's hand, forearm or the target touching it, another obstacle
+    knocking it, or it knocking one), the one whose hardest contact that began no later than ``step``
+    has the greatest impulse (the earliest of equals). A person blames the push that moved it, not
+    the first touch: a hand that shoves the stapler after the cube grazed it is the cause. When no
+    such contact began by ``step``, ``fallback`` (the interaction that first reached it)."""
+    best, best_impulse = fallback, -1.0
+    for i, (kind, subject, obj, _, _) in enumerate(found):
+        if kind not in INTERACTIONS or instance not in (subject, obj):
+            continue
+        k = evidence_event(events, subject, obj, instance, step)
+        if k >= 0 and events[k].impulse > best_impulse:
+            best, best_impulse = i, events[k].impulse
+    return best
+
+
+def struck_speed(tracker: PoseTracker, instance: int, step: int) -> float:
+    """How much faster ``instance`` moves within `SPEED_WINDOW` steps after a contact that began at
+    ``step`` than just before it (m/s, centre of mass, from the pose samples; 0 if slower): the jolt
+    a person sees, which a long resting contact does not give however much impulse it adds up."""
+    steps, pos = tracker.samples(instance)
+    if len(steps) < 2:
+        return 0.0
+    speed = np.sqrt(fixed_sum(np.diff(pos, axis=0) ** 2, axis=1)) / (np.diff(steps) * TIMESTEP)
+    end = steps[1:]  # speed[k] is the speed over the samples (k, k + 1], dated at its end
+    before = speed[end <= step]
+    after = speed[(end > step) & (end <= step + SPEED_WINDOW)]
+    if not len(after):
+        return 0.0
+    return max(0.0, float(after.max()) - (float(before[-1]) if len(before) else 0.0))
+
+
+def _in_order(found: list[tuple[str, int, int, int, int]], events: list[ContactEvent],
+              speeds: list[float]) -> list[Outcome]:
     """``found`` sorted by (step, kind, derivation order), causes re-indexed, evidence attached."""
     order = sorted(range(len(found)), key=lambda i: (found[i][3], _RANK[found[i][0]], i))
     new_index = {old: new for new, old in enumerate(order)}
     outcomes = []
     for old in order:
         kind, subject, obj, step, cause = found[old]
+        speed = float(np.float32(speeds[old]))  # as the shards store it, so a re-caption says the same
         if cause < 0:
-            outcomes.append(Outcome(kind, subject, obj, step, -1))
+            outcomes.append(Outcome(kind, subject, obj, step, -1, speed=speed))
             continue
         evidence = evidence_event(events, found[cause][1], found[cause][2], subject, step)
+        if evidence >= 0 and _outweighed(events, evidence, subject, step):
+            evidence = -1
         outcomes.append(Outcome(kind, subject, obj, step, new_index[cause], evidence,
-                                events[evidence].impulse if evidence >= 0 else 0.0))
+                                events[evidence].impulse if evidence >= 0 else 0.0, speed))
     return outcomes
+
+
+def _outweighed(events: list[ContactEvent], evidence: int, subject: int, step: int) -> bool:
+    """Whether another contact of ``subject`` (not with the furniture) that began by ``step`` was more
+    than `DOMINANCE` times harder than the evidence: then no outcome explains it alone, and a caption
+    must not say "so" (two obstacles that were both reached brushing together is no outcome)."""
+    limit = DOMINANCE * events[evidence].impulse
+    return any(subject in (e.a, e.b) and DESTINATION_ID not in (e.a, e.b) and e.onset <= step and e.impulse > limit
+               for e in events)
 
 
 def evidence_event(events: list[ContactEvent], a: int, b: int, subject: int, step: int) -> int:

@@ -30,7 +30,7 @@ from bila_sim.facts import (
     touched_obstacles,
 )
 from bila_sim.language import relations
-from bila_sim.language.grammar import interaction_strength, split_fact
+from bila_sim.language.grammar import interaction_strength, split_fact, split_order_fact
 from bila_sim.world.catalog import get_destination, get_object
 
 _GEOMETRIC = ("left", "right", "near", "far", "edge", "upper", "lower")
@@ -100,6 +100,10 @@ def _relation(rel: str) -> Callable[[_Episode, list[str]], bool]:
     return check
 
 
+def _between(e: _Episode, args: list[str]) -> bool:
+    return bool(e.denote(f"{args[0]}@between:{args[1]}+{args[2]}"))
+
+
 def _edge(e: _Episode, args: list[str]) -> bool:
     return bool(e.denote(f"{args[0]}@edge"))
 
@@ -114,6 +118,27 @@ def _strength(word: str) -> Callable[[_Episode, list[str]], bool]:
         return any(o.kind in ("hit", "knocks") and o.subject in subjects and o.object in objects
                    and interaction_strength(e.outcomes, i) == word for i, o in enumerate(e.outcomes))
     return check
+
+
+def _denoted_outcomes(e: _Episode, fact: str) -> list[int]:
+    """Indices of the outcomes an outcome fact can mean."""
+    kind, args = split_fact(fact)
+    if kind not in (*INTERACTIONS, *STATES) or len(args) != (1 if kind in STATES else 2):
+        return []
+    subjects = e.denote(args[0])
+    objects = e.denote(args[1]) if len(args) > 1 else set()
+    return [i for i, o in enumerate(e.outcomes)
+            if o.kind == kind and o.subject in subjects and (kind in STATES or o.object in objects)]
+
+
+def _order(e: _Episode, word: str, p: str, q: str) -> bool:
+    """``then(P;Q)``: some outcome P means happens before some Q means; ``so(P;Q)``: some Q is caused,
+    with evidence, by some P no later than it."""
+    ps, qs = _denoted_outcomes(e, p), _denoted_outcomes(e, q)
+    if word == "then":
+        return any(e.outcomes[j].step > e.outcomes[i].step for i in ps for j in qs)
+    return any(e.outcomes[j].cause == i and e.outcomes[j].evidenced and e.outcomes[j].step >= e.outcomes[i].step
+               for i in ps for j in qs)
 
 
 def _place(e: _Episode, args: list[str]) -> bool:
@@ -138,7 +163,7 @@ _CHECKS: dict[str, tuple[int, Callable[[_Episode, list[str]], bool]]] = {
     **{kind: (2, _outcome(kind)) for kind in INTERACTIONS},
     **{kind: (1, _outcome(kind)) for kind in STATES},
     "colour": (2, _catalogue("colour")), "material": (2, _catalogue("material")), "size": (2, _size),
-    "ref": (2, _ref), **{rel: (2, _relation(rel)) for rel in relations.RELATIONAL},
+    "ref": (2, _ref), **{rel: (2, _relation(rel)) for rel in relations.RELATIONAL}, "between": (3, _between),
     "edge": (1, _edge), "board": (2, _board), "hard": (2, _strength("hard")), "light": (2, _strength("light")),
     "place": (2, _place), "safe": (1, _safe), "clear": (2, _clear),
 }
@@ -156,6 +181,11 @@ def false_facts(facts: Sequence[str], outcomes: Sequence[Outcome], things: Seque
     episode = _Episode(outcomes, things, destination, board)
     bad = []
     for fact in facts:
+        order = split_order_fact(fact)
+        if order is not None:
+            if not _order(episode, *order):
+                bad.append(fact)
+            continue
         kind, args = split_fact(fact)
         arity, check = _CHECKS.get(kind, (-1, None))
         try:

@@ -43,7 +43,7 @@ from bila_sim.language import display_name, outcome_phrases
 from bila_sim.language import get as get_language
 from bila_sim.report.clips import render_clips
 from bila_sim.report.site import SiteWriter, slug
-from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary
+from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary, distinct_labels
 
 OBJECT_ROLES = ("target", "obstacle", "hand", "forearm")
 """Instances whose names a caption's highlights mark."""
@@ -96,13 +96,14 @@ def caption_spans(text: str, lang: str, objects: Iterable[str]) -> tuple[tuple[i
 
 
 def _display_names(instances) -> dict[int, str]:
+    """Display names of the instances, told apart by id where two share one (`distinct_labels`)."""
     out = {}
     for inst in instances:
         try:
             out[inst.id] = display_name(inst.name, "en")
         except UnknownNameError:
             out[inst.id] = inst.name
-    return out
+    return distinct_labels(out)
 
 
 # ---- run folders -----------------------------------------------------------------------------

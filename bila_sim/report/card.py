@@ -44,7 +44,7 @@ from bila_sim.data.summary import (
     load_facts,
 )
 from bila_sim.errors import BilaError, MissingDependencyError
-from bila_sim.facts import OUTCOME_KINDS
+from bila_sim.facts import FOREARM_ID, HAND_ID, OUTCOME_KINDS, TARGET_ID
 from bila_sim.language import (
     FIXED_CONSEQUENCE,
     codes,
@@ -350,6 +350,7 @@ def _outcomes(facts: DatasetFacts) -> list[str]:
     sets = Counter(", ".join(f"`{k}`" for k in order if k in e.outcomes) or "none" for e in eps)
     evidenced = sum(o.evidenced for e in eps for o in e.typed_outcomes)
     caused = sum(o.cause >= 0 for e in eps for o in e.typed_outcomes)
+    doubled = sum(len(set(e.obstacles)) < len(e.obstacles) for e in eps)
     return ["## Outcomes", "",
             "Outcome kinds (`outcomes` table, `bila_sim.facts`) and their base rates (share of episodes with "
             "the kind at least once):", "",
@@ -358,10 +359,28 @@ def _outcomes(facts: DatasetFacts) -> list[str]:
             f"Of {caused} outcomes with a recorded cause, {evidenced} ({_share(evidenced, caused)}) have the "
             "contact that shows it stored (`evidence`, with its impulse): only those are said with a causal "
             "word (\"so\", ので).", "",
+            *_causers(eps), "",
+            f"Scenes with two obstacles of one type (`scene.duplicate_share`; their captions must tell the two "
+            f"apart): {doubled} of {len(eps)} ({_share(doubled, len(eps))}).", "",
             "Outcome sets (the set of kinds that happened in an episode; base rate = share of episodes):", "",
             *_table(("outcome set", "episodes", "base rate"),
                     [(name, n, _share(n, len(eps))) for name, n in by_count(sets)]), "",
             *_shape_table(eps)]
+
+
+def _causers(eps: Sequence[EpisodeSummary]) -> list[str]:
+    """Who causes the evidenced outcomes: the subject of the causing interaction (the strongest push)."""
+    who = {TARGET_ID: "the target", HAND_ID: "the robot's hand", FOREARM_ID: "the robot's forearm"}
+    counts: Counter = Counter()
+    for e in eps:
+        for o in e.typed_outcomes:
+            if o.evidenced:
+                counts[who.get(e.typed_outcomes[o.cause].subject, "another obstacle")] += 1
+    total = sum(counts.values())
+    return ["Who causes the evidenced outcomes (the subject of the interaction whose contact pushed hardest, "
+            "`bila_sim.episode.events.strongest_cause`):", "",
+            *_table(("cause's subject", "outcomes", "share"),
+                    [(name, n, _share(n, total)) for name, n in by_count(counts)])]
 
 
 SUBJECT_SHAPES = {o.name: o.shape for o in catalog.OBJECTS}

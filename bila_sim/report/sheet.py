@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from bila_sim.data.shards import EpisodeRecord
 from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_VERBS
+from bila_sim.report.views import distinct_labels
 from bila_sim.viz.colours import colorize_depth, colorize_segmentation
 from bila_sim.viz.fonts import japanese_font
 
@@ -42,7 +43,7 @@ def sheet_figure(episode: EpisodeRecord, frames: dict[int, np.ndarray], replay_a
     """The figure `episode_sheet` saves (1300 x 1100 pixels)."""
     index, hit, last = episode.index, episode.first_hit_step, episode.steps - 1
     frames = {str(k): v for k, v in frames.items()}
-    names = episode.names
+    names = distinct_labels(episode.names)
     rgb = episode.rgb
     panels = [
         ("destination RGB", rgb), ("depth", colorize_depth(episode.depth)),

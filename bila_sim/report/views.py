@@ -79,3 +79,12 @@ class SiteSummary:
     evaluations: int
     files: int
     bytes: int
+
+
+def distinct_labels(names: dict[int, str]) -> dict[int, str]:
+    """``names`` with the instance id added where two instances share a name ("candle #7",
+    "candle #8"), so that a timeline or a contact list of a scene with two candles says which."""
+    counts: dict[str, int] = {}
+    for name in names.values():
+        counts[name] = counts.get(name, 0) + 1
+    return {i: f"{name} #{i}" if counts[name] > 1 else name for i, name in names.items()}

@@ -15,8 +15,10 @@ from functools import cache
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from bila_sim.errors import AssetError
+from bila_sim.world.canonical import matmul
 from bila_sim.world.catalog import get_object
 from bila_sim.world.physics import (
     COLLISION_GROUP,
@@ -162,6 +164,39 @@ def object_asset(name: str, asset_dir: Path = ASSET_DIR) -> ObjectAsset:
 
 def _mesh_files(asset: ObjectAsset) -> list[VisualMesh | CollisionGeom]:
     return [*asset.visual, *(g for g in asset.collision_geoms if g.file)]
+
+
+@cache
+def outline(name: str, asset_dir: Path = ASSET_DIR) -> np.ndarray:
+    """The footprint of catalogue object ``name`` as a person sees it from above: the convex hull
+    (K, 2; counter-clockwise, in its body frame, metres) of its visual meshes' vertices seen along
+    its up axis. Its catalogue size is a rectangle around this, which a round teapot turned by
+    45 degrees overfills by centimetres at the corners."""
+    points = []
+    for mesh in object_asset(name, asset_dir).visual:
+        text = mesh_bytes(mesh.file, mesh.sha256, Path(asset_dir)).decode("ascii")
+        points += [tuple(float(v) for v in line.split()[1:3]) for line in text.splitlines() if line.startswith("v ")]
+    return _convex_hull(np.array(sorted(set(points))))
+
+
+def outline_at(name: str, x: float, y: float, yaw: float) -> np.ndarray:
+    """`outline` of ``name`` standing at (``x``, ``y``) turned by ``yaw`` (radians), in the world."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return matmul(outline(name), np.array([[c, s], [-s, c]])) + (x, y)
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain over ``points`` sorted by (x, y): the hull's corners, counter-clockwise."""
+    def half(seq: np.ndarray) -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+    lower, upper = half(points), half(points[::-1])
+    return np.array(lower[:-1] + upper[:-1])
 
 
 # ---- MjSpec -----------------------------------------------------------------

@@ -20,6 +20,8 @@ BOARD = 0.03
 
 FRONT_MARGIN = 0.03
 """Gap between the front edge of the furniture and the front of the workspace (m)."""
+SHELF_SIDE, SHELF_BACK = 0.02, 0.015
+"""Thickness of a shelf's side panels and of its back panel (m)."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,7 @@ def destination_boxes(dest: DestinationType) -> list[Box]:
     """The boxes that make up ``dest``; their union is the furniture."""
     w, d, h = dest.size
     if dest.name == "two_board_shelf":
-        side, back = 0.02, 0.015
+        side, back = SHELF_SIDE, SHELF_BACK
         inner = w / 2 - side
         boxes = [
             Box("frame", (side / 2, d / 2, h / 2), (-w / 2 + side / 2, 0.0, h / 2)),
@@ -80,6 +82,28 @@ def destination_boxes(dest: DestinationType) -> list[Box]:
                          (0.0, overhang, body_h / 2))]
     leg = {"dining_table": 0.07, "side_table": 0.04}.get(dest.name, 0.05)
     return [top, *_legs(w, d, h - BOARD, leg)]
+
+
+@dataclass(frozen=True)
+class BoardTop:
+    """The whole top face of one board, in the furniture frame, and which of its sides are open.
+
+    An object can fall off an open side; a shelf's sides and back are panels. This is the real
+    edge a person means by "at the edge of the desk", not the workspace inside it (`Surface`)."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    open_sides: tuple[str, ...]
+    """Of "front" (-y, the robot's side), "back", "left" (-x), "right"."""
+
+
+def board_tops(dest: DestinationType) -> list[BoardTop]:
+    """The top face of every board of ``dest`` (lowest first), as `destination_boxes` builds them."""
+    w, d, _ = dest.size
+    if dest.name == "two_board_shelf":
+        side, back = SHELF_SIDE, SHELF_BACK
+        return [BoardTop((-w / 2 + side, w / 2 - side), (-d / 2, d / 2 - back), ("front",)) for _ in dest.boards]
+    return [BoardTop((-w / 2, w / 2), (-d / 2, d / 2), ("front", "back", "left", "right")) for _ in dest.boards]
 
 
 def destination_surfaces(dest: DestinationType) -> list[Surface]:

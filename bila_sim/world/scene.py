@@ -59,7 +59,10 @@ class SceneOptions:
     a range that suits the destination's free area (2 up to about one obstacle
     per 350 cm² of workspace, at most 10). ``obstacles`` names the obstacle
     types exactly (repeats allowed); otherwise types are drawn from
-    ``obstacle_pool`` (default: all 25) without replacement while the pool lasts.
+    ``obstacle_pool`` (default: all 25) without replacement while the pool lasts,
+    and in a share ``duplicate_share`` of the scenes with two or more obstacles one
+    of them is a second instance of another's type, so that captions must tell the
+    two apart ("the apple on the left", "the other apple").
     """
 
     room: str | None = None
@@ -68,6 +71,7 @@ class SceneOptions:
     obstacles: tuple[str, ...] | None = None
     obstacle_pool: tuple[str, ...] | None = None
     n_obstacles: int | tuple[int, int] | None = None
+    duplicate_share: float = 0.2
     image_size: int = 224
     settle_seconds: float = 0.3
 
@@ -88,6 +92,8 @@ class SceneOptions:
             if low < 0 or high < low:
                 raise ConfigError(
                     f"n_obstacles={self.n_obstacles!r} is not a count >= 0 or a range (low <= high)")
+        if not 0.0 <= self.duplicate_share <= 1.0:
+            raise ConfigError(f"duplicate_share={self.duplicate_share} must be a share in [0, 1]")
         if not 16 <= self.image_size <= physics.OFFSCREEN_SIZE:
             raise ConfigError(f"image_size={self.image_size} must be in [16, {physics.OFFSCREEN_SIZE}]")
         if not 0.0 <= self.settle_seconds <= 10.0:
@@ -285,7 +291,10 @@ def _choose_obstacles(options: SceneOptions, surfaces: list[Surface],
     n = int(rng.integers(low, high + 1))
     fresh = list(rng.permutation(len(pool))[: min(n, len(pool))])
     repeats = list(rng.integers(len(pool), size=max(0, n - len(pool))))
-    return [pool[i] for i in fresh + repeats]
+    chosen = fresh + repeats
+    if n >= 2 and len(set(chosen)) == n and rng.random() < options.duplicate_share:
+        chosen[-1] = chosen[int(rng.integers(n - 1))]  # a second instance of one of the others
+    return [pool[i] for i in chosen]
 
 
 def _lookat(dest: DestinationType, surfaces: list[Surface]) -> np.ndarray:

@@ -14,8 +14,9 @@ import mujoco
 import numpy as np
 
 from bila_sim.facts import FIRST_OBSTACLE_ID, Thing
+from bila_sim.world.assets import outline_at
 from bila_sim.world.canonical import matmul
-from bila_sim.world.layout import corners
+from bila_sim.world.furniture import board_tops
 from bila_sim.world.scene import Observation, Scene
 
 
@@ -38,21 +39,23 @@ def scene_things(scene: Scene, observation: Observation) -> tuple[Thing, ...]:
         mujoco.mju_quat2Mat(mat, qpos[3:])
         mat = mat.reshape(3, 3)
         centre = qpos[:3] + matmul(mat, np.array([0.0, 0.0, kind.size[2] / 2]))
+        yaw = math.atan2(mat[1, 0], mat[0, 0])
         if board >= 0:
-            edge = _edge_distance(scene, board, qpos[:2], math.atan2(mat[1, 0], mat[0, 0]), kind.size)
+            edge = _edge_distance(scene, board, inst.name, qpos[:2], yaw)
         # Rounded to float32, as the shards store them: a stored episode re-captioned from its
         # record then states exactly the relations the live run stated.
         cam = matmul(rot.T, centre - origin).astype(np.float32)
+        foot = np.array([qpos[0], qpos[1], yaw], np.float32)
         out.append(Thing(inst.id, inst.name, (float(cam[0]), float(cam[1]), float(cam[2])), board,
-                         float(np.float32(edge)), int(pixels[inst.id])))
+                         float(np.float32(edge)), int(pixels[inst.id]), tuple(float(v) for v in foot)))
     return tuple(out)
 
 
-def _edge_distance(scene: Scene, board: int, xy: np.ndarray, yaw: float, size: tuple[float, float, float]) -> float:
-    """Metres from the footprint to the board's front (-y, the robot's side) or side edges; 0 if over them."""
-    s = scene.surfaces[board]
-    pts = corners(float(xy[0]), float(xy[1]), yaw, (size[0] / 2, size[1] / 2))
-    left, right = s.center[0] - s.half[0], s.center[0] + s.half[0]
-    front = s.center[1] - s.half[1]
-    gaps = np.minimum(np.minimum(pts[:, 0] - left, right - pts[:, 0]), pts[:, 1] - front)
-    return max(0.0, float(gaps.min()))
+def _edge_distance(scene: Scene, board: int, name: str, xy: np.ndarray, yaw: float) -> float:
+    """Metres from the footprint (`outline_at`: the object's outline seen from above) to the nearest
+    open side of the board's whole top (`board_tops`: where it could fall off); 0 if over it."""
+    top = board_tops(scene.destination)[board]
+    pts = outline_at(name, float(xy[0]), float(xy[1]), yaw)
+    inward = {"front": pts[:, 1] - top.y[0], "back": top.y[1] - pts[:, 1],
+              "left": pts[:, 0] - top.x[0], "right": top.x[1] - pts[:, 0]}
+    return max(0.0, float(min(inward[side].min() for side in top.open_sides)))

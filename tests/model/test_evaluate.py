@@ -82,12 +82,15 @@ def test_the_geometric_cues_are_the_placement_map_on_each_obstacle(tiny_data):
         placement = arrays.placement[row, 0].astype(np.float64)
         for slot in np.flatnonzero(arrays.box_mask[row]):
             pixels = arrays.segmentation[row] == arrays.obstacle_ids[row, slot]
-            x1, y1, x2, y2 = np.clip(np.round(arrays.boxes[row, slot]).astype(int), 0, placement.shape[0])
+            x1, y1 = np.floor(arrays.boxes[row, slot, :2]).astype(int)
+            x2, y2 = np.ceil(arrays.boxes[row, slot, 2:]).astype(int)
             total = max(placement.sum(), 1e-9)
             assert cues[row, slot, 0] == pytest.approx(placement[pixels].sum() / total, abs=1e-6)
             assert cues[row, slot, 1] == pytest.approx(placement[y1:y2, x1:x2].sum() / total, abs=1e-6)
             w, h = (arrays.boxes[row, slot, 2:] - arrays.boxes[row, slot, :2]) / 2
-            nx1, ny1, nx2, ny2 = np.clip(np.round(arrays.boxes[row, slot] + [-w, -h, w, h]).astype(int), 0, 112)
+            near = arrays.boxes[row, slot] + [-w, -h, w, h]
+            nx1, ny1 = np.clip(np.floor(near[:2]).astype(int), 0, 112)
+            nx2, ny2 = np.clip(np.ceil(near[2:]).astype(int), 0, 112)
             assert cues[row, slot, 2] == pytest.approx(placement[ny1:ny2, nx1:nx2].sum() / total, abs=1e-6)
             assert cues[row, slot, 3] == pytest.approx(pixels.mean(), abs=1e-6)
             metres = arrays.rgbd[row, 3].astype(np.float64) / 255 * 3.0

@@ -33,7 +33,7 @@ from bila_sim.language import Caption
 from bila_sim.report.browse import caption_spans, read_run
 from bila_sim.report.sheet import sheet_figure, timeline_rows
 from bila_sim.report.site import SiteWriter, highlighted, script_json, style_sheet
-from bila_sim.report.views import CaptionView, EpisodeView
+from bila_sim.report.views import CaptionView, EpisodeView, distinct_labels
 from bila_sim.viz.colours import OUTCOME_COLOURS
 from bila_sim.viz.preview import LABEL_HEIGHT, label, wrap_pixels
 
@@ -127,7 +127,7 @@ def test_the_sheets_timeline_labels_fit_and_do_not_overlap(tiny_data):
     renderer = fig.canvas.get_renderer()
     width, height = fig.canvas.get_width_height()
     assert (width, height) == (1300, 1100)
-    wanted = {text for _, text, _ in timeline_rows(long, long.names)}
+    wanted = {text for _, text, _ in timeline_rows(long, distinct_labels(long.names))}  # two candles: "candle #7"
     boxes = [t.get_window_extent(renderer) for ax in fig.axes for t in ax.texts if t.get_text() in wanted]
     assert len(boxes) == len(wanted) >= 6 + 1
     for box in boxes:

@@ -18,7 +18,7 @@ from bila_sim.config import GeneratorConfig, config_from_dict, load_config
 from bila_sim.data import EpisodeRecord, InstanceRecord
 from bila_sim.data.generate import encode_episode, episode_rng, generate
 from bila_sim.data.replay import replay_frames
-from bila_sim.data.schema import depth_from_mm, depth_to_mm
+from bila_sim.data.schema import SCHEMA_VERSION, depth_from_mm, depth_to_mm
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.data.validate import check_tables, validate
 from bila_sim.episode.run import run_episode
@@ -329,7 +329,8 @@ def _as_version_1(source: Path, copy: Path) -> Path:
 def test_a_version_1_dataset_is_refused_with_one_line_that_says_to_regenerate(dataset, tmp_path):
     old = _as_version_1(dataset, tmp_path / "old")
     for read in (DatasetDir, lambda p: ShardReader(p / "shard-00000.h5"), lambda p: write_card(p, tmp_path / "c.md")):
-        with pytest.raises(DatasetError, match="schema version 1; this bila_sim reads version 2: .*regenerate") as e:
+        with pytest.raises(DatasetError, match=f"schema version 1; this bila_sim reads version {SCHEMA_VERSION}: "
+                                               ".*regenerate") as e:
             read(old)
         assert "\n" not in str(e.value) and str(old) in str(e.value) and "make dataset" in str(e.value)
     for command in (["validate", str(old)], ["replay", str(old), "--episode", "0"]):
@@ -366,6 +367,8 @@ def test_validate_checks_evidence_facts_and_geometry(dataset):
     assert "board -1" in broken("instances", "board", target, 0)
     assert "must stand on a board" in broken("instances", "board", target + 1, -1)
     assert "only objects" in broken("instances", "position", 0, [0.0, 0.0, 1.0])
+    assert "only objects" in broken("instances", "footprint", 0, [0.0, 0.0, 0.0])
+    assert "footprint" in broken("instances", "footprint", target, [np.nan] * 3)
 
 
 def test_an_episode_run_again_encodes_to_its_stored_bytes(dataset):
@@ -381,7 +384,8 @@ def test_an_episode_run_again_encodes_to_its_stored_bytes(dataset):
         stored = reader.encoded(row)
         assert encoded.strings["sha256"] == reader.column("sha256")[row] == stored.digest()
     assert encoded.digest() == stored.digest()
-    assert list(episode.outcomes) == list(data.record(k).outcomes)
+    as_stored = [dataclasses.replace(o, impulse=float(np.float32(o.impulse))) for o in episode.outcomes]
+    assert as_stored == list(data.record(k).outcomes)  # impulses are stored as float32
 
 
 def test_depth_conversion_rounds_to_millimetres_and_keeps_nothing_hit():
