@@ -16,23 +16,29 @@ its ``realise`` module that turns a planned `Sentence` into text.
 
 How a sentence is built
 -----------------------
-1. *What to say* (`_choose`). A collision episode must state its primary
-   interaction and every major consequence (``tips_over``, ``falls_off``,
-   ``rolls``, ``knocks``); other hits and pushes are kept by chance. The choice
-   is closed under ``cause``: a chain is told from its beginning.
-2. *In what order* (`_clauses`). The chosen outcomes form a forest by ``cause``,
-   read depth first with roots and children in step order. An interaction and
-   its object's change of state can share one verb ("knock over the cup") only
-   when that cause is evidenced (`Outcome.evidenced`): the fused verb claims it.
+1. *What to say* (`_choose`). Every caption of a collision episode states its
+   primary interaction and the first major consequence (``tips_over``,
+   ``falls_off``, ``rolls``, ``knocks``) to befall its two objects (`required`);
+   the other major consequences are dealt out among the references
+   (`assigned`), so each is in at least one; other hits and pushes are kept by
+   chance. The choice is closed under ``cause``: a chain is told from its beginning.
+2. *In what order* (`_clauses`). The chosen outcomes in the order they happened
+   (a cause before what it caused), so no clause is told before one it follows.
+   An interaction and its object's change of state can share one verb ("knock
+   over the cup") only when that cause is evidenced (`Outcome.evidenced`) and the
+   change is the next thing told: the fused verb claims the cause.
 3. *How to say it* (each language's ``realise.sentence``). A frame for the
    first clause (plain, "When the robot lowers ...", passive), joiners for the
    rest. Sequence words ("then", "after which", 〜てから, その後) only where the
-   later clause's step is after the earlier's (`Sentence.later`); causal ones
-   ("so", "causing", ので, ため, その結果) only when the clause's outcome is
-   evidenced and the previous clause states its cause (`Sentence.causal`);
-   otherwise a neutral "and" / te-form. Degree words ("hard", "lightly", 強く,
-   軽く) only where the evidence impulse says so (`Sentence.degree`:
-   `HARD_IMPULSE`, `LIGHT_IMPULSE`). Hedges ("probably", たぶん) are free.
+   later clause's step is after the earlier's (`Sentence.later`; "after a while",
+   しばらくして, only after `LONG_GAP`); causal ones ("so", "causing", ので, ため,
+   その結果) only when the clause's outcome is evidenced, the previous clause
+   states its cause and it comes no earlier (`Sentence.causal`); otherwise a
+   neutral "and" / te-form. Each such word states a fact (`Sentence.order_fact`).
+   Degree words ("hard", "lightly", 強く, 軽く) only where the struck object's
+   jolt says so (`Outcome.speed` against `HARD_SPEED`, `LIGHT_SPEED`: what a
+   person sees, not the impulse, which grows with how long a contact lasts).
+   Hedges ("probably", たぶん) are free.
    Objects are named (`Refs`) with catalogue attributes (colour, material, size
    relative to the scene's other objects) and locators from
    `bila_sim.language.relations`.
@@ -51,13 +57,16 @@ sentence names it with a locator (``apple@left``, ``apple@behind:book``,
 * attributes: ``colour(X,red)``, ``material(X,glass)``, ``size(X,small|big)``;
 * referring expressions: ``ref(N,left|right|near|far|first|other|second|...)``,
   ``behind(N,B)``, ``front(N,B)``, ``left_of(N,B)``, ``right_of(N,B)``,
-  ``next_to(N,B)``, ``edge(N)``, ``board(N,upper|lower)`` (N, B bare names);
+  ``next_to(N,B)``, ``between(N,A,B)``, ``edge(N)``, ``board(N,upper|lower)`` (N,
+  A, B bare names);
 * degree: ``hard(S,O)``, ``light(S,O)`` of an interaction;
 * placement: ``place(T,desk)`` or ``place(T,two_board_shelf:upper)``; safe
   sentences add ``safe(T)`` and ``clear(T,O)`` for an obstacle said untouched.
 
-Hedges, sequence and causal words are not facts (they are checked against the
-outcome steps and evidence when written). ``stated`` keeps the outcome indices.
+* order: ``then(P;Q)`` (a sequence word says Q comes after P) and ``so(P;Q)`` (a
+  causal word or a fused verb says P caused Q), P and Q outcome facts.
+
+Hedges are not facts. ``stated`` keeps the outcome indices.
 
 Truthfulness
 ------------
@@ -94,6 +103,7 @@ from bila_sim.facts import (
 from bila_sim.language import relations
 from bila_sim.language.registry import Language, codes, get
 from bila_sim.world.catalog import DESTINATIONS, OBJECTS, ROOMS, get_destination, get_object
+from bila_sim.world.physics import TIMESTEP
 
 MAJOR = ("tips_over", "falls_off", "rolls", "knocks")
 """Consequences every collision caption states when they are the first to befall the two objects
@@ -118,22 +128,25 @@ HEDGE_P = 0.06
 ZIPF_S = 1.5
 """Zipf exponent of `say`: 0 is uniform; at 1.5 the first of 40 wordings is said
 about 40 % of the time, the last a few times in ten thousand."""
-HARD_IMPULSE = 0.8
-"""Evidence impulse (N s) at or above which a contact is said to be hard (about the top quarter of
-the evidenced contacts in generated episodes; the median is about 0.4)."""
-LIGHT_IMPULSE = 0.1
-"""Evidence impulse (N s) at or below which a contact is said to be light (about the bottom fifth)."""
+HARD_SPEED = 0.4
+"""Speed change (m/s) of the struck object at or above which a contact is said to be hard."""
+LIGHT_SPEED = 0.03
+"""Speed change (m/s) of the struck object at or below which a contact is said to be light."""
 MAX_DRAWS = 200
 """Draws per reference when it must differ from the earlier ones."""
 EXTRA_DRAWS = 20
 """Draws spent looking for a new text beyond the guaranteed three."""
 FIXED_CONSEQUENCE = "tips_over"
 """The consequence `template_caption` says unless told another."""
+ORDER_WORDS = ("then", "so")
+"""Kinds of the facts a joiner word states (`order_fact`): a sequence word, a causal one."""
+LONG_GAP = 0.5
+"""Seconds between two clauses' outcomes from which "after a while" (しばらくして) is true."""
 ORDINALS = ("first", "second", "third", "fourth", "fifth")
 """Order codes of the instances of a duplicated type that nothing spatial tells apart, by mention."""
 
-_LOCATOR_ORDER = ("edge", "upper", "lower", "left", "right", "near", "far", "next_to", "left_of", "right_of",
-                  "behind", "front")
+_LOCATOR_ORDER = ("edge", "upper", "lower", "left", "right", "near", "far", "between", "next_to", "left_of",
+                  "right_of", "behind", "front")
 """Locator codes, most noticeable first."""
 _NAMED = {e.name for e in (*OBJECTS, *DESTINATIONS, *ROOMS)} | {"hand", "forearm"}
 """Everything a language has a display name for."""
@@ -191,8 +204,8 @@ def say(rng: np.random.Generator, options: Sequence):
 def locator_fact(name: str, code: str) -> str:
     """The fact a locator states about an instance of ``name`` (see the module docstring)."""
     if ":" in code:
-        rel, other = code.split(":")
-        return f"{rel}({name},{other})"
+        rel, others = code.split(":")
+        return f"{rel}({name},{others.replace('+', ',')})"
     if code == "edge":
         return f"edge({name})"
     if code in ("upper", "lower"):
@@ -299,11 +312,14 @@ class Refs:
         if len(found) > 1 and self.rng.random() < lexicon.SECOND_ATTRIBUTE_P:
             chosen.append(found[1])
         order = ("size", "colour", "material")  # English adjective order; Japanese reads well in it too
-        parts = []
+        words = []
         for fact, value, word in sorted(chosen, key=lambda f: order.index(f[0])):
-            parts.append(word)
+            words.append((fact, word))
             self.facts.add(f"{fact}({said},{value})")
-        return lexicon.ATTRIBUTE_SEPARATOR.join([*parts, x])
+        arrange = getattr(lexicon, "arrange_attributes", None)  # a language's own word order, if it has one
+        if arrange is not None:
+            return arrange(words, x)
+        return lexicon.ATTRIBUTE_SEPARATOR.join([*(w for _, w in words), x])
 
 
 # ---- what to say, in what order ---------------------------------------------------------------
@@ -340,10 +356,21 @@ def required(outcomes: list[Outcome]) -> set[int]:
     return _with_causes(outcomes, {i for _, i in majors[:REQUIRED_MAJORS]} | {primary})
 
 
-def _choose(outcomes: list[Outcome], rng: np.random.Generator) -> set[int]:
+def assigned(outcomes: list[Outcome], reference: int, n_refs: int) -> set[int]:
+    """The major outcomes beyond `required` that reference ``reference`` of ``n_refs`` states, dealt
+    out in step order so that every major outcome is in at least one reference of its episode."""
+    if not is_collision(outcomes):
+        return set()
+    must = required(outcomes)
+    rest = [i for i, o in enumerate(outcomes) if o.kind in MAJOR and i not in must]
+    return set(rest[reference % n_refs::n_refs])
+
+
+def _choose(outcomes: list[Outcome], rng: np.random.Generator, reference: int, n_refs: int) -> set[int]:
     must = required(outcomes)
     if not is_collision(outcomes):
         return must
+    must |= assigned(outcomes, reference, n_refs)
     extra = {i for i, o in enumerate(outcomes)
              if i not in must and rng.random() < (FURTHER_P if o.kind in MAJOR else OPTIONAL_P)}
     return _with_causes(outcomes, must | extra)
@@ -355,38 +382,37 @@ verb or -1)."""
 
 
 def _clauses(outcomes: list[Outcome], chosen: set[int], rng: np.random.Generator) -> list[Clause]:
-    """The chosen outcomes in telling order: depth first along ``cause``, in step order."""
-    children: dict[int, list[int]] = {i: [] for i in [-1, *sorted(chosen)]}
-    for i in sorted(chosen):
-        children[outcomes[i].cause if outcomes[i].cause in chosen else -1].append(i)
+    """The chosen outcomes in telling order: the order they happened (the outcome list's, where a
+    cause comes before what it caused), so that every clause is told no earlier than the one before.
+
+    An interaction shares its verb with its object's change of state ("knocks the cup over") only
+    when that change is evidenced, caused by it, and the next chosen outcome: fusing it with a
+    later one would tell the outcomes in between after it, out of time order."""
     order: list[Clause] = []
-
-    def visit(i: int) -> None:
+    todo = sorted(chosen)
+    while todo:
+        i = todo.pop(0)
         o = outcomes[i]
-        kids = sorted(children[i], key=lambda j: (outcomes[j].step, j))
-        fusable = [j for j in kids if outcomes[j].subject == o.object and outcomes[j].kind in STATES
-                   and outcomes[j].evidenced]
         fused = -1
-        if o.kind in ("hit", "knocks") and fusable and rng.random() < FUSE_P:
-            fused = fusable[0]
-            kids.remove(fused)
+        if todo and o.kind in ("hit", "knocks"):
+            j = todo[0]
+            n = outcomes[j]
+            if (n.subject == o.object and n.kind in STATES and n.cause == i and n.evidenced
+                    and rng.random() < FUSE_P):
+                fused = todo.pop(0)
         order.append((i, fused))
-        for j in kids:
-            visit(j)
-
-    for r in sorted(children[-1], key=lambda j: (outcomes[j].step, j)):
-        visit(r)
     return order
 
 
 def interaction_strength(outcomes: list[Outcome], i: int) -> str | None:
-    """'hard' or 'light' for interaction ``i`` when the evidence of what it caused says so."""
-    impulses = [o.impulse for o in outcomes if o.evidenced and o.cause == i]
-    if not impulses:
+    """'hard' or 'light' for interaction ``i`` when the jolt it gave what it struck says so
+    (`Outcome.speed` against `HARD_SPEED` and `LIGHT_SPEED`)."""
+    o = outcomes[i]
+    if o.kind not in ("hit", "knocks"):
         return None
-    if max(impulses) >= HARD_IMPULSE:
+    if o.speed >= HARD_SPEED:
         return "hard"
-    return "light" if max(impulses) <= LIGHT_IMPULSE else None
+    return "light" if o.speed <= LIGHT_SPEED else None
 
 
 @dataclass
@@ -423,23 +449,48 @@ class Sentence:
     def outcome(self, k: int) -> Outcome:
         return self.outcomes[self.clauses[k][0]]
 
+    def _steps(self, k: int) -> list[int]:
+        return [self.outcomes[j].step for j in self.clauses[k] if j >= 0]
+
     def later(self, k: int) -> bool:
-        """Whether clause ``k`` happens after clause ``k - 1`` (so "then" is true)."""
-        prev = [self.outcomes[j].step for j in self.clauses[k - 1] if j >= 0]
-        now = [self.outcomes[j].step for j in self.clauses[k] if j >= 0]
-        return min(now) > max(prev)
+        """Whether clause ``k`` happens after every outcome of clause ``k - 1`` (so "then" is true)."""
+        return min(self._steps(k)) > max(self._steps(k - 1))
+
+    def gap(self, k: int) -> float:
+        """Seconds from the last outcome of clause ``k - 1`` to the first of clause ``k`` (a word
+        like "after a while" / しばらくして needs `LONG_GAP`)."""
+        return (min(self._steps(k)) - max(self._steps(k - 1))) * TIMESTEP
 
     def causal(self, k: int) -> bool:
-        """Whether clause ``k`` may be joined by a causal word: its outcome's cause is evidenced
-        and stated by clause ``k - 1``."""
+        """Whether clause ``k`` may be joined by a causal word: its outcome's cause is evidenced,
+        stated by clause ``k - 1``, and no later than anything clause ``k - 1`` states (a cause told
+        with "so" reads as coming first)."""
         o = self.outcome(k)
-        return o.evidenced and o.cause in self.clauses[k - 1]
+        return o.evidenced and o.cause in self.clauses[k - 1] and min(self._steps(k)) >= max(self._steps(k - 1))
+
+    def order_fact(self, k: int, word: str) -> None:
+        """Record what a joiner word before clause ``k`` claims: ``"then"`` (a sequence word: clause
+        ``k`` after every outcome of clause ``k - 1``) or ``"so"`` (a causal word: the previous clause's
+        outcome that caused clause ``k``'s did so). Names must be decided by now."""
+        if word == "then":
+            for p in self.clauses[k - 1]:
+                for q in self.clauses[k]:
+                    if p >= 0 and q >= 0:
+                        self.facts.add(order_fact("then", self.outcomes, p, q, self.refs.canon))
+        elif word == "so":
+            o = self.outcome(k)
+            self.facts.add(order_fact("so", self.outcomes, o.cause, self.clauses[k][0], self.refs.canon))
+        else:
+            raise ValueError(f"unknown order word {word!r}: 'then' or 'so'")
 
     def state(self, k: int) -> None:
-        """Record the facts of clause ``k``'s outcomes (names decided by now)."""
-        for j in self.clauses[k]:
-            if j >= 0:
-                self.facts.add(outcome_fact(self.outcomes[j], self.refs.canon))
+        """Record the facts of clause ``k``'s outcomes (names decided by now); a fused verb ("knock
+        the cup over") claims the interaction caused the change of state, an ``so`` fact."""
+        i, fused = self.clauses[k]
+        self.facts.add(outcome_fact(self.outcomes[i], self.refs.canon))
+        if fused >= 0:
+            self.facts.add(outcome_fact(self.outcomes[fused], self.refs.canon))
+            self.facts.add(order_fact("so", self.outcomes, i, fused, self.refs.canon))
 
     def degree(self, k: int) -> str | None:
         """The degree clause ``k`` states, drawn now (its fact recorded), or None."""
@@ -486,13 +537,28 @@ def outcome_fact(o: Outcome, canon: Callable[[int], str]) -> str:
     return f"{o.kind}({canon(o.subject)},{canon(o.object)})"
 
 
+def order_fact(word: str, outcomes: Sequence[Outcome], p: int, q: int, canon: Callable[[int], str]) -> str:
+    """``then(P;Q)`` (Q is said to happen after P) or ``so(P;Q)`` (P is said to cause Q), P and Q the
+    outcome facts of outcomes ``p`` and ``q``: what a sequence or causal word claims."""
+    return f"{word}({outcome_fact(outcomes[p], canon)};{outcome_fact(outcomes[q], canon)})"
+
+
+def split_order_fact(fact: str) -> tuple[str, str, str] | None:
+    """An order fact as (word, P, Q); None for any other fact."""
+    word, _, rest = fact.partition("(")
+    if word not in ORDER_WORDS or not rest.endswith(")") or rest.count(";") != 1:
+        return None
+    p, q = rest[:-1].split(";")
+    return word, p, q
+
+
 # ---- the public entry points ------------------------------------------------------------------
 
 
 def _caption(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int, language: Language,
-             rng: np.random.Generator) -> Caption:
-    """One reference: choose what to state, order it, realise it in ``language``."""
-    chosen = _choose(outcomes, rng)
+             rng: np.random.Generator, reference: int, n_refs: int) -> Caption:
+    """Reference ``reference`` of ``n_refs``: choose what to state, order it, realise it in ``language``."""
+    chosen = _choose(outcomes, rng, reference, n_refs)
     clauses = _clauses(outcomes, chosen, rng)
     refs = Refs(things, language, destination, rng)
     untouched = [t.id for t in things if t.id != TARGET_ID]
@@ -502,13 +568,13 @@ def _caption(outcomes: list[Outcome], things: Sequence[Thing], destination: str,
     return Caption(language.code, text, tuple(stated), tuple(sorted(s.facts | refs.facts)))
 
 
-def _references(make: Callable[[], Caption], n_refs: int) -> list[Caption]:
-    """``n_refs`` captions from ``make``: the first min(3, n_refs) all different, the rest
-    different too unless ``EXTRA_DRAWS`` draws find no new text."""
+def _references(make: Callable[[int], Caption], n_refs: int) -> list[Caption]:
+    """``n_refs`` captions, reference ``k`` from ``make(k)``: the first min(3, n_refs) all different,
+    the rest different too unless ``EXTRA_DRAWS`` draws find no new text."""
     need, refs = min(3, n_refs), []
     for k in range(n_refs):
         for _ in range(MAX_DRAWS if k < need else EXTRA_DRAWS):
-            caption = make()
+            caption = make(k)
             if caption.text not in {r.text for r in refs}:
                 break
         else:
@@ -528,4 +594,5 @@ def describe(outcomes: list[Outcome], things: Sequence[Thing], destination: str,
     """
     return [caption for language in map(get, codes())
             for caption in _references(
-                lambda language=language: _caption(outcomes, things, destination, board, language, rng), n_refs)]
+                lambda k, language=language: _caption(outcomes, things, destination, board, language, rng, k, n_refs),
+                n_refs)]

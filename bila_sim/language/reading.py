@@ -72,15 +72,19 @@ def locator_table(language: Language) -> list[tuple[re.Pattern[str], str]]:
         for phrase in phrases:
             regex = re.escape(language.fold(phrase))
             regex = regex.replace(re.escape("{b}"), f"(?P<b>{names_})").replace(re.escape("{d}"), dests_)
+            regex = regex.replace(re.escape("{c}"), f"(?P<c>{names_})")
             out.append((re.compile(regex), code))
     return out
 
 
 def locator_code(text: str, language: Language) -> str:
-    """The code of a locator phrase ("behind:book" for "behind the book")."""
+    """The code of a locator phrase ("behind:book" for "behind the book", "between:book+vase" for
+    "between the book and the vase")."""
     for regex, code in locator_table(language):
         m = regex.fullmatch(text)
         if m:
+            if "c" in regex.groupindex:
+                return f"{code}:{names(language)[m.group('b')]}+{names(language)[m.group('c')]}"
             return f"{code}:{names(language)[m.group('b')]}" if "b" in regex.groupindex else code
     raise CaptionParseError(f"not a locator: {text!r}")
 
@@ -88,7 +92,7 @@ def locator_code(text: str, language: Language) -> str:
 def locator_pattern(language: Language) -> str:
     """Every locator phrase in one alternation (unnamed groups), longest first."""
     patterns = sorted((r.pattern for r, _ in locator_table(language)), key=len, reverse=True)
-    return "|".join(patterns).replace("?P<b>", "")
+    return "|".join(patterns).replace("?P<b>", "").replace("?P<c>", "")
 
 
 @cache
@@ -175,10 +179,17 @@ class Clauses:
     target: str | None = None
     subject: str | None = None
     obj: str | None = None
+    previous: list[str] = field(default_factory=list)
+    """The outcome facts of the clause read last, in the order its verb states them."""
 
-    def add(self, kinds: tuple[str, ...], subject: str, obj: str | None, agent: str | None, degree: str | None):
-        """Record one clause's facts; returns the (subject, object) a following clause may refer to."""
+    def add(self, kinds: tuple[str, ...], subject: str, obj: str | None, agent: str | None, degree: str | None,
+            order: str | None = None):
+        """Record one clause's facts; returns the (subject, object) a following clause may refer to.
+        ``order`` is what the joiner before it claims (`bila_sim.language.grammar.ORDER_WORDS`):
+        ``"then"`` (after every outcome of the previous clause) or ``"so"`` (caused by the previous
+        clause's first outcome); a fused verb (kinds ``hit`` and a state) claims its own ``so``."""
         r = self.reader
+        said: list[str] = []
         obj = self.obj if obj == "it" else r.entity(obj) if obj and obj.startswith("#") else obj
         grammatical = (subject, obj)
         if kinds[0] == "passive":
@@ -188,11 +199,21 @@ class Clauses:
         for kind in kinds:
             if kind == "hit":
                 kind = "hit" if subject in ("hand", "forearm") or bare(subject) in TARGETS else "knocks"
-                r.facts.add(f"{kind}({subject},{obj})")
+                said.append(f"{kind}({subject},{obj})")
             elif kind == "lands_on":
-                r.facts.add(f"lands_on({subject},{obj})")
+                said.append(f"lands_on({subject},{obj})")
             else:
-                r.facts.add(f"{kind}({obj if len(kinds) > 1 else subject})")
+                said.append(f"{kind}({obj if len(kinds) > 1 else subject})")
+        r.facts.update(said)
+        if len(said) > 1:
+            r.facts.add(f"so({said[0]};{said[1]})")
+        if order == "then":
+            r.facts.update(f"then({p};{q})" for p in self.previous for q in said)
+        elif order == "so":
+            if not self.previous:
+                raise CaptionParseError("a causal word with no clause before it")
+            r.facts.add(f"so({self.previous[0]};{said[0]})")
+        self.previous = said
         if degree is not None:
             r.facts.add(f"{degree}({subject},{obj})")
         return grammatical

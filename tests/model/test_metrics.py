@@ -8,6 +8,7 @@ Japanese and grounded tests need no Java.
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import numpy as np
@@ -280,7 +281,7 @@ def test_order_is_what_happens_first_told_first():
 def test_wrong_object_and_missed_collision_score_zero():
     text = references("hit_tips_over")[0].text
     assert "white cup" in text
-    wrong = one(text.replace("white cup", "book"), "hit_tips_over")
+    wrong = one(re.sub(r"white (ceramic )?cup", "book", text), "hit_tips_over")
     assert (wrong["obstacle_p"], wrong["obstacle_r"], wrong["collision"]) == (0.0, 0.0, 100.0)
     swapped = {"hit_tips_over": references("forearm")[0].text, "safe": references("hit_tips_over")[0].text,
                "forearm": references("safe")[0].text}

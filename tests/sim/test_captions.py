@@ -19,6 +19,7 @@ from bila_sim.facts import TARGET_ID, Outcome, is_collision
 from bila_sim.language.grammar import Caption, describe, display_name, required
 from bila_sim.language.ja import lexicon as ja_words
 from bila_sim.language.parse import caption_facts, mentioned_objects
+from bila_sim.language.registry import get
 from bila_sim.world import catalog
 
 NAMES = {1: "desk", 2: "hand", 3: "forearm", 4: "plastic_bottle", 5: "apple", 6: "white_cup",
@@ -88,7 +89,9 @@ def check_invariants(outcomes: list[Outcome], names: dict[int, str], seed: int, 
         mentioned = {names[i] for i in ids | {TARGET_ID}} | _located_by(c.facts)
         assert mentioned_objects(c.text, c.lang) <= mentioned | _cleared(c.facts), c.text
         for i in ids:
-            assert display_name(names[i], c.lang).lower() in c.text.lower(), (c.text, names[i])
+            # A name with a colour of its own may have an attribute inside ("the white ceramic cup").
+            pattern = get(c.lang).name_pattern(display_name(names[i], c.lang))
+            assert re.search(pattern, get(c.lang).fold(c.text)), (c.text, names[i])
             if c.lang == "ja":
                 assert ja_words.NAMES[names[i]] in c.text, (c.text, names[i])
         if c.lang == "en":
@@ -105,8 +108,9 @@ def check_invariants(outcomes: list[Outcome], names: dict[int, str], seed: int, 
 
 def _located_by(facts: tuple[str, ...]) -> set[str]:
     """Objects a caption names only to say where another one is ("the apple behind the book")."""
-    return {f.split(",")[1].rstrip(")") for f in facts
-            if f.startswith(("behind(", "front(", "left_of(", "right_of(", "next_to("))}
+    return {name.rstrip(")") for f in facts
+            if f.startswith(("behind(", "front(", "left_of(", "right_of(", "next_to(", "between("))
+            for name in f.split(",")[1:]}
 
 
 def _cleared(facts: tuple[str, ...]) -> set[str]:

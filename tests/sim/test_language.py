@@ -18,11 +18,12 @@ from bila_sim.language.grammar import describe
 from bila_sim.language.parse import caption_facts
 
 INF = float("inf")
-TARGET = Thing(TARGET_ID, "plastic_bottle", (-0.8, 0.0, 0.7), -1, INF, 0)
+TARGET = Thing(TARGET_ID, "plastic_bottle", (-0.8, 0.0, 0.7), -1, INF, 0, (-0.8, 0.7, 0.0))
 
 
 def thing(i: int, name: str, x: float, z: float, board: int = 0, edge: float = 0.2, pixels: int = 900) -> Thing:
-    return Thing(i, name, (x, 0.1, z), board, edge, pixels)
+    """An object at ``x`` right and ``z`` ahead of the camera, which on the board are its x and y."""
+    return Thing(i, name, (x, 0.1, z), board, edge, pixels, (x, z, 0.0))
 
 
 # ---- relations ----------------------------------------------------------------------------------
@@ -112,23 +113,24 @@ def test_sequence_words_follow_the_steps():
 
 def test_causal_words_only_with_evidence():
     things = (TARGET, thing(5, "vase", 0.0, 0.9))
-    unevidenced = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("tips_over", 5, -1, 20, 0)]
+    unevidenced = [Outcome("hit", TARGET_ID, 5, 10, -1, speed=0.2), Outcome("tips_over", 5, -1, 20, 0)]
     for c in _many(unevidenced, things):
         assert not re.search(CAUSAL, c.text) and not re.search(CAUSE_CLAIMING, c.text), c.text
-    evidenced = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("tips_over", 5, -1, 20, 0, 0, 0.5)]
+    evidenced = [Outcome("hit", TARGET_ID, 5, 10, -1, speed=0.2), Outcome("tips_over", 5, -1, 20, 0, 0, 0.5)]
     texts = [c.text for c in _many(evidenced, things)]
     assert any(re.search(CAUSAL, t) for t in texts) and any(re.search(CAUSE_CLAIMING, t) for t in texts)
 
 
-def test_degree_words_follow_the_impulse():
+def test_degree_words_follow_the_struck_objects_jolt_not_the_impulse():
     things = (TARGET, thing(5, "vase", 0.0, 0.9))
-    for impulse, said in ((5.0, "hard"), (0.01, "light")):
-        outcomes = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("tips_over", 5, -1, 20, 0, 0, impulse)]
+    for speed, said in ((0.8, "hard"), (0.01, "light")):
+        outcomes = [Outcome("hit", TARGET_ID, 5, 10, -1, speed=speed), Outcome("tips_over", 5, -1, 20, 0, 0, 0.5)]
         facts = [c.facts for c in _many(outcomes, things, 10)]
         assert any(f"{said}(plastic_bottle,vase)" in f for f in facts)
         other = "light" if said == "hard" else "hard"
         assert not any(x.startswith(other + "(") for f in facts for x in f)
-    middling = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("tips_over", 5, -1, 20, 0, 0, 0.4)]
+    # A long resting contact adds up impulse without a jolt: no degree word says it was hard.
+    middling = [Outcome("hit", TARGET_ID, 5, 10, -1, speed=0.2), Outcome("tips_over", 5, -1, 20, 0, 0, 50.0)]
     assert not any(x.startswith(("hard(", "light(")) for c in _many(middling, things, 10) for x in c.facts)
 
 

@@ -112,8 +112,8 @@ def sentence(c: Sentence) -> str:
             clauses.append(f"{c.refs(o.subject)} {lexicon.VERBS[o.kind]}")
         else:
             clauses.append(f"{c.refs(o.subject)} {lexicon.VERBS[o.kind]} {c.refs(o.object)}")
-            if fused >= 0:
-                clauses.append(f"{c.refs(o.object)} {lexicon.VERBS[c.outcomes[fused].kind]}")
+            if fused >= 0:  # one verb in English ("knocks it over"): here "so", osay, says the cause
+                clauses[-1] += f" osay {c.refs(o.object)} {lexicon.VERBS[c.outcomes[fused].kind]}"
         c.state(k)
     return hedge + " ; ".join(clauses) + " ."
 
@@ -146,16 +146,20 @@ def _read(text: str) -> set[str]:
     for hedge in filter(None, lexicon.HEDGES):
         body = body.removeprefix(hedge)
     for clause in body.split(" ; "):
-        subject, verb, rest = _CLAUSE.fullmatch(clause).groups()
-        subject = entity(subject)
-        if verb == lexicon.SAFE:
-            dest, _, board = rest.partition(" ")
-            where = _NAMES[dest] + (f":{_BOARDS[board]}" if board else "")
-            facts |= {f"safe({subject})", f"place({subject},{where})"}
-        elif _KINDS[verb] in STATES:
-            facts.add(f"{_KINDS[verb]}({subject})")
-        else:
-            facts.add(f"{_KINDS[verb]}({subject},{entity(rest)})")
+        said = []
+        for part in clause.split(" osay "):
+            subject, verb, rest = _CLAUSE.fullmatch(part).groups()
+            subject = entity(subject)
+            if verb == lexicon.SAFE:
+                dest, _, board = rest.partition(" ")
+                where = _NAMES[dest] + (f":{_BOARDS[board]}" if board else "")
+                facts |= {f"safe({subject})", f"place({subject},{where})"}
+                continue
+            said.append(f"{_KINDS[verb]}({subject})" if _KINDS[verb] in STATES
+                        else f"{_KINDS[verb]}({subject},{entity(rest)})")
+        facts |= set(said)
+        if len(said) == 2:
+            facts.add(f"so({said[0]};{said[1]})")
     return facts
 
 

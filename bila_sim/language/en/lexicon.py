@@ -119,8 +119,29 @@ LOCATOR = {
     ),
     "upper": (" on the upper board", " on the top board"),
     "lower": (" on the lower board", " on the bottom board"),
+    "between": (
+        " between the {b} and the {c}",
+        " in between the {b} and the {c}",
+        " standing between the {b} and the {c}",
+        " sitting between the {b} and the {c}",
+    ),
 }
-"""Post-nominal phrases per locator code (`bila_sim.language.relations`); {b} names the reference object."""
+"""Post-nominal phrases per locator code (`bila_sim.language.relations`); {b} names the reference object
+({b} and {c} the two of ``between:B+C``, the only phrases with an " and ": a noun phrase is read whole
+before a sentence is cut at its joiners)."""
+
+
+def arrange_attributes(words: list[tuple[str, str]], x: str) -> str:
+    """The attribute words (``(kind, word)``, in size-colour-material order) and the display name
+    ``x`` as one phrase, in English adjective order also where the name starts with a colour of its
+    own: "the little blue cardboard cigarette box", "the black glass soy sauce bottle" (the name's
+    colour is part of the name, not an attribute the sentence states)."""
+    first, _, rest = x.partition(" ")
+    if rest and first in COLOUR.values():
+        before = [w for kind, w in words if kind in ("size", "colour")]
+        after = [w for kind, w in words if kind not in ("size", "colour")]
+        return " ".join([*before, first, *after, rest])
+    return " ".join([*(w for _, w in words), x])
 ORDINAL = {
     "first": ("one of the {xs}", "the first {x}"),
     "other": ("the other {x}", "the other {x}"),
@@ -209,7 +230,6 @@ AGENT = {
     "hand": (
         "the robot's hand",
         "the gripper",
-        "the fingers",
         "the robot's fingers",
         "the hand",
         "the robot's gripper",
@@ -221,9 +241,7 @@ AGENT = {
         "the gripping hand",
         "the robot's grasping hand",
         "the robot's palm",
-        "the fingertips",
         "the robot's fingertips",
-        "the grasping fingers",
     ),
     "forearm": (
         "the robot's arm",
@@ -235,8 +253,6 @@ AGENT = {
         "the robot's lower arm",
         "the robotic arm",
         "the manipulator arm",
-        "the arm segment",
-        "the arm link",
     ),
 }
 
@@ -251,7 +267,6 @@ HIT = (
     "run into {o}",
     "come into contact with {o}",
     "make contact with {o}",
-    "catch {o}",
     "touch {o}",
     "knock into {o}",
     "bump {o}",
@@ -288,7 +303,6 @@ HIT = (
     "tangle with {o}",
     "clash with {o}",
     "encounter {o}",
-    "bonk {o}",
     "clunk into {o}",
     "tag {o}",
     "connect with {o}",
@@ -366,7 +380,6 @@ HIT_LIGHT = (
     "flick {o}",
     "skim past {o}",
     "brush past {o}",
-    "just catch {o}",
     "just touch {o}",
     "just brush {o}",
     "make light contact with {o}",
@@ -432,7 +445,6 @@ PASSIVE_HIT = (
     "get bumped by {a}",
     "be jostled by {a}",
     "be nudged by {a}",
-    "be caught by {a}",
     "get touched by {a}",
     "be poked by {a}",
     "be brushed by {a}",
@@ -1063,6 +1075,9 @@ WHEN = {
         "While {t} is being lowered onto the {p}",
         "At the moment the robot releases {t} onto the {p}",
         "Just as the robot lets go of {t} on the {p}",
+        "Once the robot releases {t} onto the {p}",
+        "Once {t} is released onto the {p}",
+        "If the robot sets {t} down on the {p}",
     ),
     "front": (
         "When the robot pushes {t} into the {p}",
@@ -1072,13 +1087,13 @@ WHEN = {
         "As the robot guides {t} onto the {p}",
         "When the robot moves {t} in onto the {p}",
         "As the robot pushes {t} into the {p}",
-        "When {t} is pushed into the {p}",
+        "When {t} is slid onto the {p}",
         "When the robot slides {t} into the {p}",
-        "While {t} is being pushed into the {p}",
+        "While {t} is being slid onto the {p}",
         "As the robot inserts {t} into the {p}",
         "Once {t} is slid onto the {p}",
-        "As the robot feeds {t} onto the {p}",
         "As the robot tucks {t} into the {p}",
+        "If the robot slides {t} into the {p}",
     ),
 }
 """Openings; {p} is the destination said as a place (with its board, for shelves)."""
@@ -1102,15 +1117,16 @@ TAIL = {
     "front": (
         " as the robot pushes it into the {p}",
         " while the robot slides it onto the {p}",
-        " as it is pushed into the {p}",
-        " while being pushed into the {p}",
+        " as it is slid onto the {p}",
+        " while being slid onto the {p}",
         " as the robot slides it into the {p}",
         " while it is slid onto the {p}",
         " on its way into the {p}",
     ),
 }
 """Said after the first clause when its subject is the target: "it" is always the target."""
-PLACE_BOARD = ("{b} board of the {d}", "{b} shelf of the {d}")
+PLACE_BOARD = ("{b} shelf of the {d}", "{b} level of the {d}")
+"""A shelf's board as a place: a robot slides things into a shelf, not into a board."""
 BOARD = {"upper": ("upper", "top"), "lower": ("lower", "bottom")}
 SAFE = {
     "above": (
@@ -1155,7 +1171,7 @@ SAFE = {
         "{t} will make it to the {p} without touching anything",
     ),
     "front": (
-        "{t} will be pushed into the {p} without touching anything",
+        "{t} will be slid onto the {p} without touching anything",
         "the robot will slide {r} onto the {p} without hitting any of the objects",
         "{t} will go into the {p} without bumping into anything",
         "the robot will put {r} into the {p} without colliding with anything",
@@ -1165,7 +1181,7 @@ SAFE = {
         "{t} will go onto the {p} clear of the other objects",
         "the robot will insert {r} into the {p} without bumping anything",
         "{t} will be slid into the {p} without hitting anything",
-        "nothing will be touched as {t} is pushed into the {p}",
+        "nothing will be touched as {t} is slid onto the {p}",
         "{t} will slot into the {p} without touching anything",
         "the robot will carefully slide {r} onto the {p} without any collision",
     ),
@@ -1232,6 +1248,49 @@ SEQUENCE_JOINERS = (
     ", and before long {np} will {vp}",
 )
 """Joiners that say the clause happens later: only where its step is after the previous clause's."""
+LONG_JOINERS = (
+    ", and after a while {np} will {vp}",
+    ", and some time later {np} will {vp}",
+    ", and a little while later {np} will {vp}",
+    ", and after a short while {np} will {vp}",
+)
+"""Sequence joiners that say time passes: only where the clause starts `LONG_GAP` or more after the
+previous one ends (`Sentence.gap`)."""
+SAME_NEUTRAL = (" and ",)
+"""Joiners of a clause about the previous clause's subject, said without it ("will hit the cup and fall")."""
+SAME_SEQUENCE = (" and then ", " and afterwards ", " and after that ", " and later ", " and next ",
+                 " and soon after ", " and eventually ")
+SAME_LONG = (" and after a while ", " and some time later ")
+SAME_CAUSAL = (" and so ", " and as a result ", " and consequently ", " and thus ", " and therefore ",
+               " and because of that ")
+"""The same-subject joiners by what they claim: sequence ("then"), after a while, cause ("so")."""
+OPENERS = (
+    "during the placement, ",
+    "this time, ",
+    "in this scene, ",
+    "on this attempt, ",
+    "along the way, ",
+    "at this point, ",
+    "here, ",
+)
+"""Fronted adverbials of the whole prediction (no facts)."""
+FRONT = {
+    "above": (
+        "on its way down to the {p}, ",
+        "while being lowered onto the {p}, ",
+        "as it comes down onto the {p}, ",
+        "on the way onto the {p}, ",
+        "while it is set down on the {p}, ",
+        "during its descent onto the {p}, ",
+    ),
+    "front": (
+        "on its way into the {p}, ",
+        "while being slid onto the {p}, ",
+        "as it slides into the {p}, ",
+    ),
+}
+"""Fronted adverbials about the target, said only before a first clause whose subject is the target
+("On its way down to the desk, the bottle will ..."): {p} states its place."""
 CAUSAL_JOINERS = (
     ", so {np} will {vp}",
     ", and as a result {np} will {vp}",

@@ -34,10 +34,17 @@ from bila_sim.language.reading import (
 )
 from bila_sim.language.registry import Language, PhraseGroup, get
 
-_JOINERS = sorted({t.split("{np}")[0] for t in (*lexicon.NEUTRAL_JOINERS, *lexicon.SEQUENCE_JOINERS,
-                                                 *lexicon.CAUSAL_JOINERS)}
-                  | {", which will then ", ", which will ", " and then ", " and "}
-                  | {t.split("{s}")[0] for t in lexicon.SAFE_THEN}, key=len, reverse=True)
+_ORDER = ({t.split("{np}")[0]: None for t in lexicon.NEUTRAL_JOINERS}
+          | {t.split("{np}")[0]: "then" for t in (*lexicon.SEQUENCE_JOINERS, *lexicon.LONG_JOINERS)}
+          | {t.split("{np}")[0]: "so" for t in lexicon.CAUSAL_JOINERS}
+          | {", which will ": None, ", which will then ": "then"}
+          | {j: None for j in lexicon.SAME_NEUTRAL}
+          | {j: "then" for j in (*lexicon.SAME_SEQUENCE, *lexicon.SAME_LONG)}
+          | {j: "so" for j in lexicon.SAME_CAUSAL})
+"""Joiner -> what it claims: ``then`` (a sequence word), ``so`` (a causal word) or nothing."""
+_SAME = {*lexicon.SAME_NEUTRAL, *lexicon.SAME_SEQUENCE, *lexicon.SAME_LONG, *lexicon.SAME_CAUSAL}
+"""Joiners whose clause has the previous clause's subject, unsaid."""
+_JOINERS = sorted(set(_ORDER) | {t.split("{s}")[0] for t in lexicon.SAFE_THEN}, key=len, reverse=True)
 _SPLIT = re.compile("(" + "|".join(re.escape(j) for j in _JOINERS) + ")")
 _CLAUSE_BREAK = re.compile(r",|\b(?:" + "|".join(re.escape(w) for w in lexicon.CLAUSE_WORDS) + r")\b")
 _DEGREE = ([(w + " ", "hard") for w in lexicon.HARD_PRE] + [(w + " ", "light") for w in lexicon.LIGHT_PRE])
@@ -58,7 +65,13 @@ def clauses(text: str) -> list[str]:
 
 def name_pattern(name: str) -> str:
     """A display name as a whole word in lower-cased text, singular or plural."""
-    return r"(?<![a-z'])" + re.escape(name.lower()) + r"(?:e?s)?(?![a-z])"
+    first, _, rest = name.lower().partition(" ")
+    if rest and first in lexicon.COLOUR.values():  # "white ceramic cup" (`lexicon.arrange_attributes`)
+        words = alt(w for w in (*lexicon.MATERIAL.values(), *lexicon.COLOUR.values()))
+        regex = re.escape(first) + rf"(?: {words})* " + re.escape(rest)
+    else:
+        regex = re.escape(name.lower())
+    return r"(?<![a-z'])" + regex + r"(?:e?s)?(?![a-z])"
 
 
 def _language() -> Language:
@@ -79,10 +92,24 @@ def _np_regex() -> re.Pattern[str]:
                       + [lexicon.FIRST_OF_TWO.split("{")[0]] + [f.split("{")[0] for f in lexicon.TWO.values()])
     target_pre = alt([f.split("{")[0] for f in (*lexicon.TARGET, *lexicon.TARGET_OBJ)] + ["that "])
     target_post = alt(f.split("}")[1] for f in lexicon.TARGET if not f.endswith("}"))
+    inner = [rf"{re.escape(first)} (?:{attrs} )+{re.escape(rest)}" for first, rest in _coloured_names()]
+    names_ = "(?:" + "|".join([*inner, names_]) + ")"
     return re.compile(
         rf"(?<![a-z'])(?P<agent>{agents})(?![a-z])"
         rf"|(?<![a-z'])(?P<det>{ordinal_det}|{target_pre})(?P<attrs>(?:{attrs} )*)(?P<name>{names_})"
         rf"(?P<pl>e?s)?(?P<post>{target_post})?(?P<loc>{locs})?(?![a-z])")
+
+
+@cache
+def _coloured_names() -> list[tuple[str, str]]:
+    """(colour word, rest) of every display name that starts with a colour of its own ("blue",
+    "cigarette box"): the realiser puts the material between them (`lexicon.arrange_attributes`)."""
+    out = []
+    for name in names(_language()):
+        first, _, rest = name.partition(" ")
+        if rest and first in lexicon.COLOUR.values():
+            out.append((first, rest))
+    return out
 
 
 def _code(det: str, loc: str | None) -> str | None:
@@ -103,9 +130,13 @@ def _code(det: str, loc: str | None) -> str | None:
 def _noun_phrase(m: re.Match[str], r: Reader) -> str:
     if m.group("agent"):
         return agent_token(m.group("agent"), r)
-    det = m.group("det") or ""
-    name = names(r.language)[m.group("name")]
-    return noun_phrase(r, name, _code(det, m.group("loc")), m.group("attrs") or "", det == "that ")
+    det, said, attrs = m.group("det") or "", m.group("name"), m.group("attrs") or ""
+    if said not in names(r.language):  # "blue cardboard cigarette box": attributes inside the name
+        first, rest = next((f, x) for f, x in _coloured_names() if said.startswith(f + " ") and said.endswith(" " + x))
+        attrs += said[len(first) + 1: len(said) - len(rest)]
+        said = f"{first} {rest}"
+    name = names(r.language)[said]
+    return noun_phrase(r, name, _code(det, m.group("loc")), attrs, det == "that ")
 
 
 # ---- verb phrases -----------------------------------------------------------------------------
@@ -167,7 +198,8 @@ def _frame(template: str) -> str:
     for slot in ("t", "r"):
         regex = regex.replace(re.escape("{" + slot + "}"), rf"(?P<{slot}>{TOKEN}|it)")
     regex = regex.replace(re.escape("{o}"), rf"(?P<o>{TOKEN})")
-    return regex.replace(re.escape("{p}"), rf"(?P<p>(?:{boards} (?:board|shelf) of the )?{alt(dests(en))})")
+    levels = alt(f.split("{b} ")[1].split(" {d}")[0] for f in lexicon.PLACE_BOARD)  # "shelf of the", ...
+    return regex.replace(re.escape("{p}"), rf"(?P<p>(?:{boards} {levels} )?{alt(dests(en))})")
 
 
 # ---- sentences --------------------------------------------------------------------------------
@@ -197,7 +229,7 @@ def read(text: str) -> set[str]:
     for joiner, piece in rest:
         subject, vp = _subject(piece, cl, joiner)
         vp = _tail(vp, cl)
-        cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+        cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject), order=_ORDER.get(joiner))
     return r.facts
 
 
@@ -218,7 +250,7 @@ def _subject(piece: str, cl: Clauses, joiner: str) -> tuple[str, str]:
     """(subject entity, verb phrase) of a clause after ``joiner``."""
     if joiner in (", which will ", ", which will then "):
         return cl.obj, piece.removeprefix("then ")
-    if joiner in (" and ", " and then "):
+    if joiner in _SAME:
         return cl.subject, piece
     m = re.fullmatch(rf"({TOKEN}|it) (?:will (?:then )?|to )(.*)", piece)
     if not m:
@@ -236,6 +268,15 @@ def _opening(head: str, cl: Clauses) -> str:
             if m:
                 cl.place_fact(m.group("t"), m.group("p"))
                 return head[m.end():]
+    for templates in lexicon.FRONT.values():
+        for t in templates:
+            m = re.match(_frame(t), head)
+            if m:
+                cl.place_fact("it", m.group("p"))
+                return head[m.end():]
+    for opener in lexicon.OPENERS:
+        if head.startswith(opener):
+            return head[len(opener):]
     return head
 
 

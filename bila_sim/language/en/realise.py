@@ -13,11 +13,18 @@ from __future__ import annotations
 
 from bila_sim.facts import STATES, TARGET_ID, Outcome
 from bila_sim.language.en import lexicon
-from bila_sim.language.grammar import HEDGE_P, Refs, Sentence, locator_fact, say
+from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, locator_fact, say
 from bila_sim.world.catalog import get_destination
 
 TAIL_P = 0.08
 """Chance that a plain sentence about the target says how it is placed ("as the robot lowers it")."""
+FRAMES = (("plain", 5), ("when", 4), ("opener", 2), ("front", 3), ("passive", 2))
+"""The first clause's frames and their weights: plain ("X will ..."), an opening about the placing
+("When the robot places ..."), a fronted adverbial ("This time, ..."), one about the target ("On its
+way down to the desk, ...", only when the target is the subject) and a passive (of a hit)."""
+TARGET_SPREAD = 8
+"""The target's first mention draws its phrase from the lexicon's list started at one of its first
+`TARGET_SPREAD` entries, so that no one participle ("the grasped") opens most sentences."""
 
 
 def plural(x: str) -> str:
@@ -45,7 +52,9 @@ def obstacle(refs: Refs, i: int, x: str, first: str, again: bool) -> str:
     rel, _, other = code.partition(":")
     if rel in lexicon.TWO and refs.counts[name] == 2 and refs.rng.random() < 0.4:
         return lexicon.TWO[rel].format(xs=plural(first))
-    phrase = say(refs.rng, lexicon.LOCATOR[rel]).format(b=lexicon.display_name(other) if other else "",
+    b, _, c = other.partition("+")  # between:B+C names two
+    phrase = say(refs.rng, lexicon.LOCATOR[rel]).format(b=lexicon.display_name(b) if b else "",
+                                                         c=lexicon.display_name(c) if c else "",
                                                          d=lexicon.display_name(refs.destination))
     return f"the {first}{phrase}"
 
@@ -82,7 +91,8 @@ def _vp(c: Sentence, k: int, obj: str | None = None) -> str:
         c.degree_fact(k, strength)
         pre, post = ((lexicon.HARD_PRE, lexicon.HARD_POST) if strength == "hard"
                      else (lexicon.LIGHT_PRE, lexicon.LIGHT_POST))
-        vp = f"{c.say(pre)} {vp}" if c.rng.random() < 0.5 else vp + c.say(post)
+        # After a fused verb ("cause the apple to roll") a degree word would tell how it rolled.
+        vp = f"{c.say(pre)} {vp}" if fused >= 0 or c.rng.random() < 0.5 else vp + c.say(post)
     return vp
 
 
@@ -91,12 +101,24 @@ def _state_forms(o: Outcome) -> tuple[str, ...]:
     return lexicon.STATE[o.kind] + (lexicon.STATE_CAUSED[o.kind] if o.evidenced else ())
 
 
+def target_forms(c: Sentence, forms: tuple[str, ...] = lexicon.TARGET) -> tuple[str, ...]:
+    """The target's first-mention phrases, started at one of the first `TARGET_SPREAD` (see there)."""
+    j = int(c.rng.integers(min(TARGET_SPREAD, len(forms))))
+    return forms[j:] + forms[:j]
+
+
+def _np(c: Sentence, i: int) -> str:
+    """The noun phrase of instance ``i`` as a clause's subject."""
+    return c.refs(i, target_forms(c)) if i == TARGET_ID else c.refs(i)
+
+
 def _head(c: Sentence) -> tuple[str, int, int, bool]:
     """The first clause in a random frame: (text, grammatical subject, last object, whether a
     "which" / object pronoun may follow)."""
     o = c.outcome(0)
     i, fused = c.clauses[0]
-    frames = ["plain"] * 9 + ["when"] + (["passive"] if o.kind == "hit" else [])
+    frames = [f for f, w in FRAMES for _ in range(w)
+              if (f != "passive" or o.kind == "hit") and (f != "front" or o.subject == TARGET_ID)]
     frame = c.pick(frames)
     approach = get_destination(c.dest).approach
     if frame == "passive":
@@ -106,47 +128,72 @@ def _head(c: Sentence) -> tuple[str, int, int, bool]:
         c.state(0)
         return text, o.object, -1, False
     if frame == "when":
-        opening = c.say(lexicon.WHEN[approach]).format(t=c.refs(TARGET_ID, lexicon.TARGET_OBJ), p=c.place())
+        opening = c.pick(lexicon.WHEN[approach]).format(t=c.refs(TARGET_ID, target_forms(c, lexicon.TARGET_OBJ)),
+                                                        p=c.place())
         who = "it" if o.subject == TARGET_ID else c.refs(o.subject)
         text = f"{opening}, {who} will {_vp(c, 0)}"
         c.state(0)
         return text, o.subject, o.object, True
-    text = f"{c.refs(o.subject)} will {_vp(c, 0)}"
+    opening = ""
+    if frame == "front":
+        opening = c.pick(lexicon.FRONT[approach]).format(p=c.place())
+    elif frame == "opener":
+        opening = c.pick(lexicon.OPENERS)
+    text = f"{opening}{_np(c, o.subject)} will {_vp(c, 0)}"
     c.state(0)
-    if o.subject == TARGET_ID and c.rng.random() < TAIL_P:
+    # A tail ("as the robot lowers it onto the desk") before " and VP" would take that verb too.
+    if o.subject == TARGET_ID and frame != "front" and len(c.clauses) == 1 and c.rng.random() < TAIL_P:
         text += c.say(lexicon.TAIL[approach]).format(p=c.place())
         return text, o.subject, o.object, False
     return text, o.subject, o.object, True
 
 
 def _join(c: Sentence, k: int, subject: int, last: int, which_ok: bool) -> tuple[str, bool]:
-    """Clause ``k`` joined to the sentence so far; returns the text and whether "which" may follow."""
+    """Clause ``k`` joined to the sentence so far; returns the text and whether "which" may follow.
+    A sequence joiner states a ``then`` fact, a causal one a ``so`` fact (`Sentence.order_fact`)."""
     o = c.outcome(k)
     later, causal = c.later(k) and not c.then_said, c.causal(k)
+    long_gap = later and c.gap(k) >= LONG_GAP
     # "X will knock Y over and fall" leaves open who falls: a change of state after a
     # fused clause (whose object changed state) is said of its subject by name.
     # One bare " and " a sentence: "X will hit Y and fall and hit Z" reads as a list.
     if o.subject == subject and not c.and_said and not (o.kind in STATES and c.clauses[k - 1][1] >= 0):
         c.and_said = True
         pronoun = "it" if which_ok and o.object >= 0 and o.object == last else None
-        joiner = c.pick((" and ", " and then ") if later else (" and ",))
-        c.then_said |= joiner == " and then "
+        classes = [(lexicon.SAME_NEUTRAL, None)]
+        if later:
+            # After a long gap "after a while" is what a person says first.
+            classes.append(((lexicon.SAME_LONG if long_gap else ()) + lexicon.SAME_SEQUENCE, "then"))
+        if causal:
+            classes.append((lexicon.SAME_CAUSAL, "so"))
+        joiners, word = c.pick(classes)
+        joiner = c.say(joiners)
         vp = _vp(c, k, obj=pronoun)
         c.state(k)
+        _order(c, k, word)
         return joiner + vp, which_ok
-    options = list(lexicon.NEUTRAL_JOINERS) + (list(lexicon.SEQUENCE_JOINERS) if later else [])
+    options: list[tuple[str, str | None]] = [(t, None) for t in lexicon.NEUTRAL_JOINERS]
+    if later:
+        options += [(t, "then") for t in lexicon.SEQUENCE_JOINERS + (lexicon.LONG_JOINERS if long_gap else ())]
     if o.subject == last and which_ok:
-        options += [", which will {vp}"] + ([", which will then {vp}"] if later else [])
+        options += [(", which will {vp}", None)] + ([(", which will then {vp}", "then")] if later else [])
     if causal:
-        options += lexicon.CAUSAL_JOINERS
+        options += [(t, "so") for t in lexicon.CAUSAL_JOINERS]
         if o.subject == last and which_ok:
-            options += [", causing it to {vp}"]
-    template = c.pick(options)
-    c.then_said |= template in lexicon.SEQUENCE_JOINERS or template == ", which will then {vp}"
+            options += [(", causing it to {vp}", "so")]
+    template, word = c.pick(options)
     np_ = c.refs(o.subject) if "{np}" in template else ""
     text = template.format(np=np_, vp=_vp(c, k))
     c.state(k)
+    _order(c, k, word)
     return text, True
+
+
+def _order(c: Sentence, k: int, word: str | None) -> None:
+    """Record the order fact of the joiner before clause ``k`` (one sequence word a sentence)."""
+    if word is not None:
+        c.order_fact(k, word)
+    c.then_said |= word == "then"
 
 
 def _collision(c: Sentence) -> str:
@@ -163,13 +210,14 @@ def _safe(c: Sentence, untouched: list[int]) -> str:
     approach = get_destination(c.dest).approach
     template = c.say(lexicon.SAFE[approach])
     # "{t} will be placed ..." with "the bottle being placed" would say it twice: plain forms there.
-    forms = lexicon.TARGET_OBJ if "{r}" in template or "{t} will be" in template else lexicon.TARGET
+    forms = lexicon.TARGET_OBJ if "{r}" in template or "{t} will be" in template else target_forms(c)
     t = c.refs(TARGET_ID, forms)
     text = template.format(t=t, r=t, p=c.place())
     c.facts.add(f"safe({c.refs.canon(TARGET_ID)})")
-    if untouched and c.rng.random() < 0.5:
+    clear = [p for p in lexicon.CLEAR if not _repeats(p, template)]
+    if untouched and clear and c.rng.random() < 0.5:
         j = c.pick(untouched)
-        text += "," + c.say(lexicon.CLEAR).format(o=c.refs(j))
+        text += "," + c.say(clear).format(o=c.refs(j))
         c.facts.add(f"clear({c.refs.canon(TARGET_ID)},{c.refs.canon(j)})")
     for k in range(len(c.clauses)):
         s = (c.refs(TARGET_ID) if "{r}" in template else "it") if k == 0 else ""
@@ -177,3 +225,10 @@ def _safe(c: Sentence, untouched: list[int]) -> str:
         text += c.say(lexicon.SAFE_THEN).format(s=s, vp=vp) if k == 0 else f" and {vp}"
         c.state(k)
     return text
+
+
+def _repeats(phrase: str, template: str) -> bool:
+    """Whether a clear phrase repeats a word of the safe template ("without touching anything,
+    without touching the cup"): its "without", or any of its longer words."""
+    words = {w for w in phrase.split() if w == "without" or len(w) > 4} - {"{o}"}
+    return any(w in template.split() for w in words)

@@ -39,7 +39,27 @@ _ANAPHORS = ("その", "同じ")
 """Determiners that point back to the last instance of a name said."""
 _ENDING_WORDS = [e.replace("{p}", "") for e in lexicon.ENDINGS if e.startswith("{p}") and e != "{p}"]
 _LINK_WORDS = ["ます", "から", "ので", "ため", "ことで", "せいで", "ことにより", "が"]
-_SUFFIX = "(?:" + "|".join(sorted([*_ENDING_WORDS, *_LINK_WORDS], key=len, reverse=True)) + ")?"
+_SUFFIX = "(?P<suf>" + "|".join(sorted([*_ENDING_WORDS, *_LINK_WORDS], key=len, reverse=True)) + ")?"
+
+
+def _link_orders() -> tuple[dict[str, str | None], dict[str, str | None]]:
+    """(link suffix -> what it claims, connective word -> what it claims), from the lexicon's links:
+    ``then`` for a sequence link (〜てから, その後), ``so`` for a causal one (ので, その結果)."""
+    suffixes: dict[str, str | None] = {}
+    words: dict[str, str | None] = {}
+    for links, word in ((lexicon.NEUTRAL_LINKS, None), (lexicon.SEQUENCE_LINKS, "then"),
+                        (lexicon.LONG_LINKS, "then"), (lexicon.CAUSAL_LINKS, "so")):
+        for link in links:
+            head, *connectives = link.split("、")
+            suffix = head.split("}")[1]
+            if suffix:
+                assert suffixes.setdefault(suffix, word) == word, link
+            for w in filter(None, connectives):
+                assert words.setdefault(w, word) == word, link
+    return suffixes, words
+
+
+_SUFFIX_ORDER, _CONNECTIVE_ORDER = _link_orders()
 
 
 def fold(text: str) -> str:
@@ -147,14 +167,15 @@ def _preds() -> list[tuple[re.Pattern[str], tuple[str, ...], str | None]]:
     return out
 
 
-def _pred(body: str) -> tuple[tuple[str, ...], str | None, str | None]:
+def _pred(body: str) -> tuple[tuple[str, ...], str | None, str | None, str | None]:
+    """(kinds, object token, degree, link suffix or ending word) of one predicate segment."""
     for regex, kinds, said in _preds():
         m = regex.fullmatch(body)
         if m:
             deg = m.group("deg")
             if deg is not None:
                 said = "hard" if deg in lexicon.HARD else "light"
-            return kinds, m.groupdict().get("o"), said
+            return kinds, m.groupdict().get("o"), said, m.group("suf")
     raise CaptionParseError(f"not a predicate: {body!r}")
 
 
@@ -171,13 +192,16 @@ def read(text: str) -> set[str]:
             break
     body = _np_regex().sub(lambda m: _noun_phrase(m, r), body)
     cl = Clauses(r, target=find_target(r))
-    segments = [s for s in body.split("、") if s not in lexicon.CONNECTIVES]
-    first = segments.pop(0)
-    if _safe(first, cl):
+    segments = body.split("、")
+    safe = _safe(segments[0], cl)
+    if safe:
         cl.subject = cl.target
-    else:
-        segments.insert(0, first)
+        segments.pop(0)
+    order: str | None = None  # what the link into the next clause claims
     for seg in segments:
+        if seg in lexicon.CONNECTIVES:
+            order = order or _CONNECTIVE_ORDER.get(seg)
+            continue
         if _opening(seg, cl):
             cl.subject = cl.target
             continue
@@ -186,8 +210,10 @@ def read(text: str) -> set[str]:
             subject, seg = r.entity(m.group(1)), seg[m.end():]
         else:
             subject = cl.subject
-        kinds, obj, degree = _pred(seg)
-        cl.subject, cl.obj = cl.add(kinds, subject, obj, None, degree)
+        kinds, obj, degree, suffix = _pred(seg)
+        # A safe sentence's links join the placement (no outcome) and the target's own states.
+        cl.subject, cl.obj = cl.add(kinds, subject, obj, None, degree, order=None if safe else order)
+        order = _SUFFIX_ORDER.get(suffix)
     return r.facts
 
 

@@ -12,12 +12,18 @@ comes from `bila_sim.language.ja.lexicon`.
 from __future__ import annotations
 
 from bila_sim.facts import STATES, TARGET_ID
-from bila_sim.language.grammar import HEDGE_P, Refs, Sentence, locator_fact, say
+from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, locator_fact, say
 from bila_sim.language.ja import lexicon
 from bila_sim.world.catalog import get_destination
 
 SHORT_ENDING_P = 0.85
 """Chance that a sentence ends in one of the short endings (でしょう, はずです, ...)."""
+FRAMES = (("plain", 5), ("when", 4), ("opener", 1))
+"""The first clause's frames and their weights: plain (Xが / Xは ...), an opening about the placing
+(ロボットが…置くと、…), a fronted adverbial (今回、…)."""
+TARGET_SPREAD = 8
+"""The target's first mention draws its phrase from the lexicon's list started at one of its first
+`TARGET_SPREAD` entries, so that no one participle (持ち上げた) opens most sentences."""
 _GODAN = {"る": ("り", "って"), "う": ("い", "って"), "つ": ("ち", "って"), "く": ("き", "いて"),
           "す": ("し", "して"), "む": ("み", "んで"), "ぶ": ("び", "んで"), "ぬ": ("に", "んで"),
           "ぐ": ("ぎ", "いで")}
@@ -51,17 +57,33 @@ def obstacle(refs: Refs, i: int, x: str, first: str, again: bool) -> str:
             return lexicon.FIRST_OF_TWO.format(x=first)
         return lexicon.ORDINAL[code][1 if again else 0].format(x=first)
     rel, _, other = code.partition(":")
-    phrase = say(refs.rng, lexicon.LOCATOR[rel]).format(b=lexicon.display_name(other) if other else "",
+    b, _, c = other.partition("+")  # between:B+C names two
+    phrase = say(refs.rng, lexicon.LOCATOR[rel]).format(b=lexicon.display_name(b) if b else "",
+                                                         c=lexicon.display_name(c) if c else "",
                                                          d=lexicon.display_name(refs.destination))
     return phrase + first
 
 
 def sentence(c: Sentence) -> str:
     """The whole sentence: the collision's clauses or the safe placement, maybe hedged, with its 。."""
-    body = _collision(c) if c.collision else _safe(c, c.untouched)
-    if c.rng.random() < HEDGE_P:
-        body = c.say(lexicon.HEDGE) + body
+    body, ending = _collision(c) if c.collision else _safe(c, c.untouched)
+    if c.rng.random() < HEDGE_P and ending not in lexicon.CERTAIN_ENDINGS:
+        # A hedge never with an ending that claims certainty, nor a certain hedge with a doubtful one.
+        hedges = lexicon.HEDGE
+        if ending in lexicon.UNCERTAIN_ENDINGS:
+            hedges = tuple(h for h in hedges if h not in lexicon.CERTAIN_HEDGES)
+        body = c.say(hedges) + body
     return body + "。"
+
+
+def target_forms(c: Sentence, forms: tuple[str, ...] = lexicon.TARGET) -> tuple[str, ...]:
+    """The target's first-mention phrases, started at one of the first `TARGET_SPREAD` (see there)."""
+    j = int(c.rng.integers(min(TARGET_SPREAD, len(forms))))
+    return forms[j:] + forms[:j]
+
+
+def _np(c: Sentence, i: int) -> str:
+    return c.refs(i, target_forms(c)) if i == TARGET_ID else c.refs(i)
 
 
 def _pred(c: Sentence, k: int) -> tuple[str, str, str]:
@@ -87,49 +109,61 @@ def _pred(c: Sentence, k: int) -> tuple[str, str, str]:
         if strength is not None:
             adverb = c.say(lexicon.HARD if strength == "hard" else lexicon.LIGHT)
     if fused >= 0 and strength is not None:
-        adverb = c.say(lexicon.HARD if strength == "hard" else lexicon.LIGHT)
+        adverb = c.say(lexicon.HARD if strength == "hard" else lexicon.LIGHT_FUSED)
     if strength is not None:
         c.degree_fact(k, strength)
     comp, verb, cls = c.say(forms)
     return comp.format(o=obj, d=d) + adverb, verb, cls
 
 
-def _link(c: Sentence, k: int, verb: str, cls: str) -> str:
-    """The previous verb in a connective form leading into clause ``k``."""
+def _link(c: Sentence, k: int, verb: str, cls: str) -> tuple[str, str | None]:
+    """The previous verb in a connective form leading into clause ``k``, and what the link claims
+    (``"then"``, ``"so"`` or None: `Sentence.order_fact`)."""
     renyou, te = conjugate(verb, cls)
-    options = list(lexicon.NEUTRAL_LINKS)
+    options: list[tuple[str, str | None]] = [(t, None) for t in lexicon.NEUTRAL_LINKS]
     if c.later(k):
-        options += lexicon.SEQUENCE_LINKS
+        options += [(t, "then") for t in lexicon.SEQUENCE_LINKS]
+        if c.gap(k) >= LONG_GAP:
+            options += [(t, "then") for t in lexicon.LONG_LINKS]
     if c.causal(k):
-        options += lexicon.CAUSAL_LINKS
-    return c.pick(options).format(te=te, r=renyou, v=verb)
+        options += [(t, "so") for t in lexicon.CAUSAL_LINKS]
+    template, word = c.pick(options)
+    return template.format(te=te, r=renyou, v=verb), word
 
 
-def _end(c: Sentence, verb: str, cls: str) -> str:
+def _end(c: Sentence, verb: str, cls: str) -> tuple[str, str]:
+    """The sentence's ending on its last verb, and the ending's template."""
     endings = lexicon.SHORT_ENDINGS if c.rng.random() < SHORT_ENDING_P else lexicon.LONG_ENDINGS
-    return c.say(endings).format(p=verb, m=conjugate(verb, cls)[0] + "ます")
+    ending = c.say(endings)
+    return ending.format(p=verb, m=conjugate(verb, cls)[0] + "ます"), ending
 
 
-def _collision(c: Sentence) -> str:
+def _collision(c: Sentence) -> tuple[str, str]:
     o = c.outcome(0)
-    frame = c.pick(("plain",) * 9 + ("when",))
+    frame = c.pick([f for f, w in FRAMES for _ in range(w)])
     approach = get_destination(c.dest).approach
+    text = ""
     if frame == "when":
-        text = c.say(lexicon.WHEN[approach]).format(t=c.refs(TARGET_ID, lexicon.TARGET_OBJ), p=c.place())
+        text = c.pick(lexicon.WHEN[approach]).format(t=c.refs(TARGET_ID, target_forms(c, lexicon.TARGET_OBJ)),
+                                                     p=c.place())
         text += "、"
-        who = "" if o.subject == TARGET_ID and c.rng.random() < 0.5 else c.refs(o.subject) + "が"
+        # The opening's subject is the robot's (or the target's): the clause says its own.
+        who = c.refs(o.subject) + "が"
         topic = -1
     else:
+        if frame == "opener":
+            text = c.pick(lexicon.OPENERS)
         particle = c.pick(("が", "は"))
-        who = c.refs(o.subject) + particle
+        who = _np(c, o.subject) + particle
         topic = o.subject if particle == "は" else -1
     comp, verb, cls = _pred(c, 0)
     c.state(0)
-    text = (text if frame == "when" else "") + who + comp
+    text += who + comp
     subject = o.subject
     for k in range(1, len(c.clauses)):
         ok = c.outcome(k)
-        text += _link(c, k, verb, cls)
+        link, word = _link(c, k, verb, cls)
+        text += link
         # A subject left unsaid is read as the previous one; a は-topic stays the topic.
         # After a fused clause (its object fell too), a new clause about the subject names it
         # again ("AがBを倒し、Aが転がり"): dropped, it could be read as either.
@@ -137,9 +171,12 @@ def _collision(c: Sentence) -> str:
         who = "" if drop else c.refs(ok.subject) + "が"
         comp, verb, cls = _pred(c, k)
         c.state(k)
+        if word is not None:
+            c.order_fact(k, word)
         text += who + comp
         subject = ok.subject
-    return text + _end(c, verb, cls)
+    ending, template = _end(c, verb, cls)
+    return text + ending, template
 
 
 def _safe(c: Sentence, untouched: list[int]) -> str:
@@ -154,7 +191,7 @@ def _safe(c: Sentence, untouched: list[int]) -> str:
         c.facts.add(f"clear({target},{c.refs.canon(j)})")
     else:
         opening, (comp, verb, cls) = c.say(lexicon.SAFE[approach])
-        t = c.refs(TARGET_ID, lexicon.TARGET if opening.startswith("{t}") else lexicon.TARGET_OBJ)
+        t = c.refs(TARGET_ID, target_forms(c) if opening.startswith("{t}") else lexicon.TARGET_OBJ)
         text = opening.format(t=t)
     c.facts.add(f"safe({target})")
     text += comp.format(p=c.place())
@@ -169,4 +206,5 @@ def _safe(c: Sentence, untouched: list[int]) -> str:
             comp, verb, cls = _pred(c, k)
             c.state(k)
             text += comp
-    return text + _end(c, verb, cls)
+    ending, template = _end(c, verb, cls)
+    return text + ending, template
