@@ -10,8 +10,12 @@ import argparse
 import json
 import os
 import sys
+from typing import TYPE_CHECKING
 
 from bila_sim.errors import BilaError, ConfigError
+
+if TYPE_CHECKING:
+    from bila_sim.data.independent import Report as IndependentReport
 
 
 def _catalog(args: argparse.Namespace) -> None:
@@ -74,10 +78,33 @@ def _generate(args: argparse.Namespace) -> None:
         print(f"part {part[0]}/{part[1]} done; every shard of the dataset is present: wrote the manifest and splits")
 
 
-def _validate(args: argparse.Namespace) -> None:
+def _validate(args: argparse.Namespace) -> int:
     from bila_sim.data.validate import validate
 
     print("\n".join(validate(args.dir)))
+    if not args.independent:
+        return 0
+    from bila_sim.data.independent import independent_check
+
+    report = independent_check(args.dir)
+    print("\n".join(_independent_lines(report)))
+    return 0 if report.passed else 1
+
+
+def _independent_lines(report: IndependentReport) -> list[str]:
+    """`validate --independent`'s summary: claims by fact kind and verdict, unstated major outcomes,
+    and a few examples of each false and doubtful finding."""
+    columns = ("claims", "true", "doubtful", "false", "unchecked")
+    rows = [f"{kind:<10}" + "".join(f"{getattr(t, c):>10}" for c in columns)
+            for kind, t in sorted(report.tallies.items())]
+    examples = [f"  {f.verdict} {f.fact}: episode {f.episode} [{f.lang}] {f.measured}"
+                + (f": {f.text!r}" if f.text else "")
+                for f in sorted(report.findings, key=lambda f: (f.verdict, f.fact.partition("(")[0], f.episode))]
+    return [f"independent check: {report.episodes} episodes, {report.captions} captions: "
+            + ("passed" if report.passed else "FAILED (a false claim or an unstated major outcome)"),
+            f"{'kind':<10}" + "".join(f"{c:>10}" for c in columns), *rows,
+            f"major outcomes (once per caption language): {report.majors}, stated by no caption: {report.unstated}",
+            *examples]
 
 
 def _show(args: argparse.Namespace) -> None:
@@ -158,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_generate)
     p = sub.add_parser("validate", help="check a dataset's schema, checksums, counts and splits")
     p.add_argument("dir", help="dataset folder")
+    p.add_argument("--independent", action="store_true", help="also check every caption's facts against the "
+                   "episode measured anew (docs/truth.md); exit status 1 if one is false or a major outcome unstated")
     p.set_defaults(func=_validate)
     p = sub.add_parser("show", help="write a picture of one episode")
     p.add_argument("dir", help="dataset folder")
