@@ -55,14 +55,14 @@ preview: $(STAMP)
 demo: $(STAMP)
 	mkdir -p data out
 	$(BIN)/bila-sim generate --out data/demo --episodes 64 --workers $(WORKERS) --seed $(SEED)
-	$(BIN)/bila-sim validate data/demo
+	$(BIN)/bila-sim validate data/demo --independent
 	$(BIN)/bila-sim show data/demo --episode 0 --out out/demo-episode-0.png
 	$(BIN)/bila-sim card data/demo --out out/demo-card.md
 
 dataset: $(STAMP)
 	mkdir -p data
 	$(BIN)/bila-sim generate --out $(DATA) $(DATASET_ARGS) --workers $(WORKERS) --seed $(SEED)
-	$(BIN)/bila-sim validate $(DATA)
+	$(BIN)/bila-sim validate $(DATA) --independent
 
 # The data card; its caption baselines' scores are those `make base-rates` wrote for the same
 # dataset (the card refuses a missing file, or one made from another dataset, and says how to make it).

@@ -172,7 +172,7 @@ def test_japanese_subject_is_said_after_an_opening_and_where_it_changes():
     for c in _japanese_captions(3, 150):
         assert "指先" not in c.text or "ロボットの指先" in c.text, c.text
         assert not re.search("わずかに(倒|押し倒|なぎ倒|ひっくり返)", c.text), c.text
-        assert not re.search("接触を起こ|強打|収ま", c.text), c.text
+        assert not re.search("(接触|衝突)を起こ|強打|収ま", c.text), c.text
         body = c.text
         for hedge in sorted(ja_words.HEDGE, key=len, reverse=True):
             if body.startswith(hedge):
