@@ -63,7 +63,8 @@ def _en_tables() -> tuple[re.Pattern[str], re.Pattern[str], list[str]]:
             regex = regex.replace(re.escape(s), slot)
         regexes.append(regex.replace(re.escape("{d}"), rf"(?:NP|{places})"))
     vp = re.compile(r"(?<![a-z'])(?:" + "|".join(regexes) + r")(?![a-z'])")
-    place = re.compile(rf"(?<![a-z'])(?:{boards} (?:board|shelf) of the )?{places}(?![a-z'])")
+    levels = alt(f.split("{b} ")[1].split(" {d}")[0] for f in lexicon.PLACE_BOARD)  # "shelf of the", ...
+    place = re.compile(rf"(?<![a-z'])(?:{boards} {levels} )?{places}(?![a-z'])")
     degree = [w.lower() for w in (*lexicon.HARD_POST, *lexicon.LIGHT_POST)]
     degree += [" " + w.lower() for w in (*lexicon.HARD_PRE, *lexicon.LIGHT_PRE)]
     return vp, place, sorted(degree, key=len, reverse=True)
