@@ -1,7 +1,8 @@
 """The independent truth check (`bila_sim.data.independent`): it uses none of the grammar's definitions,
 its report is well formed and finds every claim of a generated dataset true, and it really catches
-falsehoods: facts made false by construction on real episodes (an edge far from every edge, a reversed order, a cause contradicted by a
-much stronger contact, a major outcome removed from every caption) are each flagged."""
+falsehoods: facts made false by construction on real episodes (an edge far from every edge, a reversed
+order, a cause contradicted by a much stronger contact, a major outcome removed from every caption) are
+each flagged."""
 
 from __future__ import annotations
 
