@@ -35,7 +35,7 @@ from bila_sim.facts import (
     TARGET_ID,
     Outcome,
 )
-from bila_sim.language.grammar import split_fact, split_order_fact
+from bila_sim.language.fact_strings import split_fact, split_order_fact
 from bila_sim.world.assets import ASSET_DIR, MESH_DIR
 from bila_sim.world.catalog import get_destination, get_object
 

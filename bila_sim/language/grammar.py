@@ -46,8 +46,8 @@ How a sentence is built
 Facts
 -----
 `Caption.facts` is the sorted tuple of every fact the sentence states, as
-canonical strings that `bila_sim.language.parse.caption_facts` recovers from the
-text alone. An object is written as its catalogue name, plus ``@code`` when the
+canonical strings (written and split by `bila_sim.language.fact_strings`) that
+`bila_sim.language.parse.caption_facts` recovers from the text alone. An object is written as its catalogue name, plus ``@code`` when the
 sentence names it with a locator (``apple@left``, ``apple@behind:book``,
 ``vase@edge``, ``cup@upper``, ``apple@first``); the robot as ``hand`` /
 ``forearm``. Then:
@@ -101,6 +101,7 @@ from bila_sim.facts import (
     primary_interaction,
 )
 from bila_sim.language import relations
+from bila_sim.language.fact_strings import order_fact, outcome_fact
 from bila_sim.language.registry import Language, codes, get
 from bila_sim.world.catalog import DESTINATIONS, OBJECTS, ROOMS, get_destination, get_object
 from bila_sim.world.physics import TIMESTEP
@@ -138,8 +139,6 @@ EXTRA_DRAWS = 20
 """Draws spent looking for a new text beyond the guaranteed three."""
 FIXED_CONSEQUENCE = "tips_over"
 """The consequence `template_caption` says unless told another."""
-ORDER_WORDS = ("then", "so")
-"""Kinds of the facts a joiner word states (`order_fact`): a sequence word, a causal one."""
 LONG_GAP = 0.5
 """Seconds between two clauses' outcomes from which "after a while" (しばらくして) is true."""
 ORDINALS = ("first", "second", "third", "fourth", "fifth")
@@ -199,18 +198,6 @@ def say(rng: np.random.Generator, options: Sequence):
     share a few common phrasings and use the rest now and then, so that references agree on
     common words and still use the whole lexicon."""
     return options[min(int(np.searchsorted(_zipf(len(options)), rng.random(), side="right")), len(options) - 1)]
-
-
-def locator_fact(name: str, code: str) -> str:
-    """The fact a locator states about an instance of ``name`` (see the module docstring)."""
-    if ":" in code:
-        rel, others = code.split(":")
-        return f"{rel}({name},{others.replace('+', ',')})"
-    if code == "edge":
-        return f"edge({name})"
-    if code in ("upper", "lower"):
-        return f"board({name},{code})"
-    return f"ref({name},{code})"
 
 
 # ---- naming instances -------------------------------------------------------------------------
@@ -434,6 +421,8 @@ class Sentence:
     """Whether a sequence word is said already (one "then" a sentence reads better than several)."""
     and_said: bool = False
     """Whether a clause was joined to its subject's previous one by a bare "and" already."""
+    joiners: set = field(default_factory=set)
+    """The joiners said so far (`pick_joiner`)."""
 
     @property
     def collision(self) -> bool:
@@ -442,6 +431,14 @@ class Sentence:
 
     def pick(self, options: Sequence):
         return pick(self.rng, options)
+
+    def pick_joiner(self, options: Sequence):
+        """A joiner between clauses, one not said yet in this sentence where there is one ("X, plus
+        Y, plus Z" and 次に…次に read as a list read aloud)."""
+        fresh = [o for o in options if o not in self.joiners]
+        choice = pick(self.rng, fresh or options)
+        self.joiners.add(choice)
+        return choice
 
     def say(self, options: Sequence):
         return say(self.rng, options)
@@ -466,6 +463,8 @@ class Sentence:
         stated by clause ``k - 1``, and no later than anything clause ``k - 1`` states (a cause told
         with "so" reads as coming first)."""
         o = self.outcome(k)
+        if o.kind == "lands_on":  # landing on what it hit is that contact told again, not what it caused
+            return False
         return o.evidenced and o.cause in self.clauses[k - 1] and min(self._steps(k)) >= max(self._steps(k - 1))
 
     def order_fact(self, k: int, word: str) -> None:
@@ -519,37 +518,6 @@ class Sentence:
             return self.pick(language.lexicon.PLACE_BOARD).format(b=board, d=name)
         self.facts.add(f"place({target},{self.dest})")
         return name
-
-
-def split_fact(fact: str) -> tuple[str, list[str]]:
-    """A canonical fact as (kind, arguments): ``"hit(plastic_bottle,apple@left)"`` ->
-    ``("hit", ["plastic_bottle", "apple@left"])``; a malformed fact has no arguments."""
-    kind, _, rest = fact.partition("(")
-    if not rest.endswith(")"):
-        return fact, []
-    return kind, rest[:-1].split(",")
-
-
-def outcome_fact(o: Outcome, canon: Callable[[int], str]) -> str:
-    """The canonical fact of one outcome, with instances named by ``canon``."""
-    if o.kind in STATES:
-        return f"{o.kind}({canon(o.subject)})"
-    return f"{o.kind}({canon(o.subject)},{canon(o.object)})"
-
-
-def order_fact(word: str, outcomes: Sequence[Outcome], p: int, q: int, canon: Callable[[int], str]) -> str:
-    """``then(P;Q)`` (Q is said to happen after P) or ``so(P;Q)`` (P is said to cause Q), P and Q the
-    outcome facts of outcomes ``p`` and ``q``: what a sequence or causal word claims."""
-    return f"{word}({outcome_fact(outcomes[p], canon)};{outcome_fact(outcomes[q], canon)})"
-
-
-def split_order_fact(fact: str) -> tuple[str, str, str] | None:
-    """An order fact as (word, P, Q); None for any other fact."""
-    word, _, rest = fact.partition("(")
-    if word not in ORDER_WORDS or not rest.endswith(")") or rest.count(";") != 1:
-        return None
-    p, q = rest[:-1].split(";")
-    return word, p, q
 
 
 # ---- the public entry points ------------------------------------------------------------------

@@ -17,7 +17,7 @@ import re
 from functools import cache, lru_cache
 
 from bila_sim.facts import OUTCOME_KINDS, STATES, Outcome, primary_interaction
-from bila_sim.language.grammar import split_fact
+from bila_sim.language.fact_strings import split_fact
 from bila_sim.language.reading import CaptionParseError
 from bila_sim.language.registry import Language, get
 from bila_sim.world.catalog import OBJECTS

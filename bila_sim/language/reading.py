@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 
-from bila_sim.language.grammar import locator_fact
+from bila_sim.language.fact_strings import locator_fact
 from bila_sim.language.registry import Language
 from bila_sim.world.catalog import DESTINATIONS, OBJECTS
 
@@ -185,7 +185,7 @@ class Clauses:
     def add(self, kinds: tuple[str, ...], subject: str, obj: str | None, agent: str | None, degree: str | None,
             order: str | None = None):
         """Record one clause's facts; returns the (subject, object) a following clause may refer to.
-        ``order`` is what the joiner before it claims (`bila_sim.language.grammar.ORDER_WORDS`):
+        ``order`` is what the joiner before it claims (`bila_sim.language.fact_strings.ORDER_WORDS`):
         ``"then"`` (after every outcome of the previous clause) or ``"so"`` (caused by the previous
         clause's first outcome); a fused verb (kinds ``hit`` and a state) claims its own ``so``."""
         r = self.reader

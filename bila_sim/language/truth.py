@@ -30,7 +30,8 @@ from bila_sim.facts import (
     touched_obstacles,
 )
 from bila_sim.language import relations
-from bila_sim.language.grammar import interaction_strength, split_fact, split_order_fact
+from bila_sim.language.fact_strings import split_fact, split_order_fact
+from bila_sim.language.grammar import interaction_strength
 from bila_sim.world.catalog import get_destination, get_object
 
 _GEOMETRIC = ("left", "right", "near", "far", "edge", "upper", "lower")

@@ -12,7 +12,8 @@ import numpy as np
 from situations import random_episode, things_of, with_evidence
 
 from bila_sim.facts import TARGET_ID, Outcome, Thing
-from bila_sim.language.grammar import LONG_GAP, describe, split_fact, split_order_fact
+from bila_sim.language.fact_strings import split_fact, split_order_fact
+from bila_sim.language.grammar import LONG_GAP, describe
 from bila_sim.language.ja import lexicon as ja_words
 from bila_sim.language.ja import parse as ja_parse
 from bila_sim.language.parse import caption_facts

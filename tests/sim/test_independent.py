@@ -64,8 +64,9 @@ def test_the_checker_imports_none_of_the_grammars_definitions():
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert not {m for m in imported if m.startswith(FORBIDDEN) or m.endswith(".parse")}, imported
-    grammar = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == "bila_sim.language.grammar"]
-    assert {a.name for n in grammar for a in n.names} == {"split_fact", "split_order_fact"}
+    language = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module.startswith("bila_sim.language")]
+    assert {(n.module, a.name) for n in language for a in n.names} == {
+        ("bila_sim.language.fact_strings", "split_fact"), ("bila_sim.language.fact_strings", "split_order_fact")}
 
 
 def test_footprint_gaps_and_the_open_sides_of_every_furniture():

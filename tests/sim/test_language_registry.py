@@ -77,7 +77,8 @@ TOY_LANGUAGE = '''
 import re
 
 from bila_sim.facts import STATES, TARGET_ID
-from bila_sim.language.grammar import Refs, Sentence, locator_fact
+from bila_sim.language.fact_strings import locator_fact
+from bila_sim.language.grammar import Refs, Sentence
 from bila_sim.language.parse import CaptionParseError
 from bila_sim.language.registry import Language, Templates
 from bila_sim.world.catalog import OBJECTS

@@ -192,3 +192,23 @@ def test_a_share_of_scenes_holds_two_obstacles_of_one_type():
         doubled = [len({o.name for o in obstacles}) < len(obstacles)
                    for obstacles in (_choose_obstacles(options, surfaces, rng) for _ in range(800))]
         assert low <= np.mean(doubled) <= high
+
+
+def test_landing_on_what_it_hit_is_not_told_as_its_consequence_and_joiners_do_not_repeat():
+    target = Thing(TARGET_ID, "plastic_bottle", (-0.8, 0.0, 0.7), -1, float("inf"), 0, (-0.8, 0.7, 0.0))
+    things = (target, _thing(5, "book", 0.0, 0.9), _thing(6, "vase", 0.4, 0.9), _thing(7, "apple", -0.4, 0.9))
+    outcomes = [Outcome("hit", TARGET_ID, 5, 10, -1, speed=0.2), Outcome("lands_on", TARGET_ID, 5, 10, 0, 0, 0.5),
+                Outcome("hit", HAND_ID, 6, 30, -1, speed=0.2), Outcome("hit", HAND_ID, 7, 60, -1, speed=0.2)]
+    said = [c for seed in range(60) for c in describe(outcomes, things, "desk", 0, np.random.default_rng(seed))]
+    assert not any(f.startswith("so(") and "lands_on" in f for c in said for f in c.facts)
+    rng, long_ones = np.random.default_rng(5), 0
+    for episode in range(150):
+        outcomes, names = random_episode(rng)
+        for c in describe(with_evidence(outcomes), things_of(names, episode), names[1], 0,
+                          np.random.default_rng(episode)):
+            long_ones += len(c.stated) >= 4
+            if c.lang == "en":
+                assert c.text.count(", plus ") <= 1 and c.text.count(", and in addition ") <= 1, c.text
+            else:
+                assert c.text.count("次に、") <= 1 and c.text.count("それから、") <= 1, c.text
+    assert long_ones > 20  # sentences long enough to repeat a joiner

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from bila_sim.facts import STATES, TARGET_ID, Outcome
 from bila_sim.language.en import lexicon
-from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, locator_fact, say
+from bila_sim.language.fact_strings import locator_fact
+from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, say
 from bila_sim.world.catalog import get_destination
 
 TAIL_P = 0.08
@@ -181,7 +182,7 @@ def _join(c: Sentence, k: int, subject: int, last: int, which_ok: bool) -> tuple
         options += [(t, "so") for t in lexicon.CAUSAL_JOINERS]
         if o.subject == last and which_ok:
             options += [(", causing it to {vp}", "so")]
-    template, word = c.pick(options)
+    template, word = c.pick_joiner(options)
     np_ = c.refs(o.subject) if "{np}" in template else ""
     text = template.format(np=np_, vp=_vp(c, k))
     c.state(k)

@@ -12,7 +12,8 @@ comes from `bila_sim.language.ja.lexicon`.
 from __future__ import annotations
 
 from bila_sim.facts import STATES, TARGET_ID
-from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, locator_fact, say
+from bila_sim.language.fact_strings import locator_fact
+from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, say
 from bila_sim.language.ja import lexicon
 from bila_sim.world.catalog import get_destination
 
@@ -127,7 +128,7 @@ def _link(c: Sentence, k: int, verb: str, cls: str) -> tuple[str, str | None]:
             options += [(t, "then") for t in lexicon.LONG_LINKS]
     if c.causal(k):
         options += [(t, "so") for t in lexicon.CAUSAL_LINKS]
-    template, word = c.pick(options)
+    template, word = c.pick_joiner(options)
     return template.format(te=te, r=renyou, v=verb), word
 
 
