@@ -47,8 +47,9 @@ Facts
 -----
 `Caption.facts` is the sorted tuple of every fact the sentence states, as
 canonical strings (written and split by `bila_sim.language.fact_strings`) that
-`bila_sim.language.parse.caption_facts` recovers from the text alone. An object is written as its catalogue name, plus ``@code`` when the
-sentence names it with a locator (``apple@left``, ``apple@behind:book``,
+`bila_sim.language.parse.caption_facts` recovers from the text alone. An object
+is written as its catalogue name, plus ``@code`` when the sentence names it with
+a locator (``apple@left``, ``apple@behind:book``,
 ``vase@edge``, ``cup@upper``, ``apple@first``); the robot as ``hand`` /
 ``forearm``. Then:
 
