@@ -320,6 +320,9 @@ def generate(out: str | Path, episodes: int, workers: int | None, seed: int, con
         raise ConfigError(f"--seed {seed}: seeds are non-negative integers")
     if not out.parent.is_dir():
         raise ConfigError(f"cannot write into {out}: folder {out.parent} does not exist; create it first")
+    if out.is_symlink() and not out.exists():
+        raise ConfigError(f"cannot write into {out}: it links to {os.readlink(out)}, which does not exist; "
+                          "create that folder or remove the link")
     out.mkdir(exist_ok=True)
     size = config.dataset.shard_size
     attrs = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "seed": seed, "config": config.to_json(),

@@ -22,3 +22,11 @@ def test_preview_into_a_missing_folder_is_one_clear_line(tmp_path):
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and "does not exist" in done.stderr
     assert not (tmp_path / "nope").exists()
+
+
+def test_generate_into_a_link_to_nowhere_is_one_clear_line(tmp_path):
+    (tmp_path / "data").symlink_to(tmp_path / "elsewhere")
+    done = _run("generate", "--out", str(tmp_path / "data"), "--episodes", "1")
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "which does not exist" in done.stderr and "remove the link" in done.stderr
+    assert not (tmp_path / "elsewhere").exists()
