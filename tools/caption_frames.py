@@ -54,7 +54,6 @@ def _en_tables() -> tuple[re.Pattern[str], re.Pattern[str], list[str]]:
         templates += [*lexicon.STATE[kind], *lexicon.STATE_CAUSED[kind], *lexicon.FUSED[kind],
                       *lexicon.FUSED_PASSIVE[kind]]
     places = alt(dests(language))
-    boards = alt(w for ws in lexicon.BOARD.values() for w in ws)
     slot = "(?:NP|it)"
     regexes = []
     for t in sorted(set(templates), key=len, reverse=True):
@@ -63,8 +62,7 @@ def _en_tables() -> tuple[re.Pattern[str], re.Pattern[str], list[str]]:
             regex = regex.replace(re.escape(s), slot)
         regexes.append(regex.replace(re.escape("{d}"), rf"(?:NP|{places})"))
     vp = re.compile(r"(?<![a-z'])(?:" + "|".join(regexes) + r")(?![a-z'])")
-    levels = alt(f.split("{b} ")[1].split(" {d}")[0] for f in lexicon.PLACE_BOARD)  # "shelf of the", ...
-    place = re.compile(rf"(?<![a-z'])(?:{boards} {levels} )?{places}(?![a-z'])")
+    place = re.compile(rf"(?<![a-z']){en_parse.place_pattern()}(?![a-z'])")
     degree = [w.lower() for w in (*lexicon.HARD_POST, *lexicon.LIGHT_POST)]
     degree += [" " + w.lower() for w in (*lexicon.HARD_PRE, *lexicon.LIGHT_PRE)]
     return vp, place, sorted(degree, key=len, reverse=True)

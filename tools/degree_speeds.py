@@ -14,10 +14,11 @@ followed before (and which grows with how long a contact lasts).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
-from bila_sim.data.shards import DatasetDir
+from bila_sim.data.shards import DatasetDir, ShardReader
 from bila_sim.language.grammar import HARD_SPEED, LIGHT_SPEED
 
 PERCENTILES = (10, 20, 25, 50, 75, 80, 90, 99)
@@ -30,13 +31,16 @@ def main() -> None:
     data = DatasetDir(args.dataset)
     speed: dict[str, list[float]] = {"hit": [], "knocks": []}
     impulse: dict[str, list[float]] = {"hit": [], "knocks": []}
-    for index in sorted(data.episode_digests()):
-        record = data.record(index)
-        for o in record.outcomes:
-            if o.kind in speed:
-                speed[o.kind].append(o.speed)
-                pair = (min(o.subject, o.object), max(o.subject, o.object))
-                impulse[o.kind].append(max((e.impulse for e in record.events if (e.a, e.b) == pair), default=0.0))
+    for shard in data.manifest["shards"]:
+        with ShardReader(Path(args.dataset) / shard["file"]) as reader:
+            for row in range(len(reader)):  # the two tables only: no images decoded
+                tables = reader.read(row, ["outcomes", "events"])
+                for o in tables["outcomes"]:
+                    if o.kind in speed:
+                        speed[o.kind].append(o.speed)
+                        pair = (min(o.subject, o.object), max(o.subject, o.object))
+                        impulse[o.kind].append(max((e.impulse for e in tables["events"] if (e.a, e.b) == pair),
+                                                   default=0.0))
     print(f"{len(data.episode_digests())} episodes of {args.dataset}; thresholds: hard >= {HARD_SPEED} m/s, "
           f"light <= {LIGHT_SPEED} m/s")
     print("kind    n      " + " ".join(f"p{p:<6}" for p in PERCENTILES) + " hard   light")

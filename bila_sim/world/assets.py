@@ -18,8 +18,8 @@ import mujoco
 import numpy as np
 
 from bila_sim.errors import AssetError
-from bila_sim.world.canonical import matmul
 from bila_sim.world.catalog import get_object
+from bila_sim.world.layout import placed
 from bila_sim.world.physics import (
     COLLISION_GROUP,
     CONTACT_SOLREF,
@@ -181,8 +181,7 @@ def outline(name: str, asset_dir: Path = ASSET_DIR) -> np.ndarray:
 
 def outline_at(name: str, x: float, y: float, yaw: float) -> np.ndarray:
     """`outline` of ``name`` standing at (``x``, ``y``) turned by ``yaw`` (radians), in the world."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return matmul(outline(name), np.array([[c, s], [-s, c]])) + (x, y)
+    return placed(outline(name), x, y, yaw)
 
 
 def _convex_hull(points: np.ndarray) -> np.ndarray:

@@ -37,11 +37,15 @@ class Placement:
     yaw: float
 
 
+def placed(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """``points`` (K, 2) of a body's own frame, for the body at (``x``, ``y``) turned by ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return matmul(points, np.array([[c, s], [-s, c]])) + (x, y)
+
+
 def corners(x: float, y: float, yaw: float, half: tuple[float, float]) -> np.ndarray:
     """The four corners (4, 2) of a rectangle with half extents ``half`` rotated by ``yaw``."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.asarray(half)
-    return matmul(local, np.array([[c, s], [-s, c]])) + (x, y)
+    return placed(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.asarray(half), x, y, yaw)
 
 
 def rectangles_overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.0) -> bool:

@@ -190,16 +190,21 @@ def _vp(vp: str) -> tuple[tuple[str, ...], str | None, str | None, str | None]:
 
 
 @cache
+def place_pattern() -> str:
+    """A {p} place as a regex (no groups): a destination, maybe after a board ("lower shelf of the")."""
+    boards = alt(w for ws in lexicon.BOARD.values() for w in ws)
+    levels = alt(f.split("{b} ")[1].split(" {d}")[0] for f in lexicon.PLACE_BOARD)  # "shelf of the", ...
+    return rf"(?:{boards} {levels} )?{alt(dests(_language()))}"
+
+
+@cache
 def _frame(template: str) -> str:
     """An opening / tail / safe template as a regex: {t}, {r}, {o} tokens, {p} a place."""
-    en = _language()
-    boards = alt(w for ws in lexicon.BOARD.values() for w in ws)
     regex = re.escape(template.lower())
     for slot in ("t", "r"):
         regex = regex.replace(re.escape("{" + slot + "}"), rf"(?P<{slot}>{TOKEN}|it)")
     regex = regex.replace(re.escape("{o}"), rf"(?P<o>{TOKEN})")
-    levels = alt(f.split("{b} ")[1].split(" {d}")[0] for f in lexicon.PLACE_BOARD)  # "shelf of the", ...
-    return regex.replace(re.escape("{p}"), rf"(?P<p>(?:{boards} {levels} )?{alt(dests(en))})")
+    return regex.replace(re.escape("{p}"), rf"(?P<p>{place_pattern()})")
 
 
 # ---- sentences --------------------------------------------------------------------------------
