@@ -78,6 +78,13 @@ def _generate(args: argparse.Namespace) -> None:
         print(f"part {part[0]}/{part[1]} done; every shard of the dataset is present: wrote the manifest and splits")
 
 
+def _futures(args: argparse.Namespace) -> None:
+    from bila_sim.data.futures import futures
+
+    summary = futures(args.dir, args.rollouts, args.split or (), args.workers, ray_address=args.ray)
+    print("\n".join(summary.lines()))
+
+
 def _validate(args: argparse.Namespace) -> int:
     from bila_sim.data.validate import validate
 
@@ -129,7 +136,7 @@ def _show(args: argparse.Namespace) -> None:
 def _replay(args: argparse.Namespace) -> int:
     from bila_sim.data.replay import replay
 
-    report = replay(args.dir, args.episode)
+    report = replay(args.dir, args.episode, rollout=args.rollout)
     print("\n".join(report.lines()))
     return 0 if report.agrees else 1
 
@@ -183,7 +190,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="make the shards on Ray actors, one per CPU: with no ADDRESS on a new local Ray instance, "
                    "else on that cluster (host:port, auto, ray://host:10001); needs bila[ray]")
     p.set_defaults(func=_generate)
-    p = sub.add_parser("validate", help="check a dataset's schema, checksums, counts and splits")
+    p = sub.add_parser("futures", help="simulate each episode's rollouts under the execution noise (resumable)")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--rollouts", type=int, help="noisy rollouts per episode asked for (default: the configuration's "
+                   "futures counts; an episode keeps any more it has)")
+    p.add_argument("--split", action="append", metavar="NAME[/PART]",
+                   help="only the episodes of this split or part, e.g. cam/test (repeatable; default: all)")
+    p.add_argument("--workers", type=int, help=f"worker processes (default: the cores, {os.cpu_count()} here; with "
+                   "--ray: one per CPU of the cluster)")
+    p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="simulate on Ray actors (which must see the dataset folder): no ADDRESS starts a local Ray "
+                   "instance, else that cluster; needs bila[ray]")
+    p.set_defaults(func=_futures)
+    p = sub.add_parser("validate", help="check a dataset's schema, checksums, counts, splits and futures")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--independent", action="store_true", help="also check every caption's facts against the "
                    "episode measured anew (docs/truth.md); exit status 1 if one is false or a major outcome unstated")
@@ -197,6 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="re-simulate one episode and compare its events with the stored ones")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--episode", type=int, required=True, help="episode index")
+    p.add_argument("--rollout", type=int, help="replay this rollout of the episode's futures instead (0: the nominal "
+                   "plan) and compare its outcomes with the stored ones")
     p.set_defaults(func=_replay)
     p = sub.add_parser("card", help="write the dataset card (Markdown) of a dataset")
     p.add_argument("dir", help="dataset folder")

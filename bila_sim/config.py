@@ -1,6 +1,6 @@
 """Generator configuration: one JSON file (or nothing) says how a dataset is made.
 
-The file is a JSON object with up to five sections, every key optional::
+The file is a JSON object with up to six sections, every key optional::
 
     {
       "scene":  {"n_obstacles": [2, 8], "obstacle_pool": null, "room": null, "destination": null,
@@ -9,7 +9,9 @@ The file is a JSON object with up to five sections, every key optional::
       "motion": {"approach_speed": 0.4, "settle_seconds": 0.7, ...},
       "attention": {"provider": "geometric", "sigma": 0.03, "cam_run": null},
       "dataset": {"shard_size": 64, "captions_per_episode": 5, "captioned": null,
-                  "unseen_room": "sunroom", "unseen_obstacles": ["teddy_bear", ...]}
+                  "unseen_room": "sunroom", "unseen_obstacles": ["teddy_bear", ...]},
+      "futures": {"rollouts": 8, "train_rollouts": 2, "position_sd": 0.003, "yaw_sd": 2.0,
+                  "release_sd": 0.002}
     }
 
 Unknown sections or keys, wrong types and out-of-range values raise
@@ -24,6 +26,7 @@ import typing
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
+from bila_sim.episode.futures import FuturesOptions
 from bila_sim.episode.policy import AttentionProvider, PlacementPolicy, attention_providers, make_attention
 from bila_sim.episode.run import MotionOptions
 from bila_sim.errors import ConfigError, UnknownNameError
@@ -92,6 +95,8 @@ class GeneratorConfig:
     motion: MotionOptions = field(default_factory=MotionOptions)
     attention: AttentionOptions = field(default_factory=AttentionOptions)
     dataset: DatasetOptions = field(default_factory=DatasetOptions)
+    futures: FuturesOptions = field(default_factory=FuturesOptions)
+    """The execution-noise model and rollout counts of `bila-sim futures` (`bila_sim.episode.futures`)."""
 
     def to_json(self) -> str:
         """Canonical JSON (sorted keys): stored in every shard and compared on resume."""
@@ -99,7 +104,7 @@ class GeneratorConfig:
 
 
 _SECTIONS = {"scene": SceneOptions, "policy": PlacementPolicy, "motion": MotionOptions,
-             "attention": AttentionOptions, "dataset": DatasetOptions}
+             "attention": AttentionOptions, "dataset": DatasetOptions, "futures": FuturesOptions}
 _TUPLES = {"obstacles", "obstacle_pool", "unseen_obstacles"}
 
 

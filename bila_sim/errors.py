@@ -33,6 +33,10 @@ class SceneSamplingError(BilaError):
     """A scene that cannot be built from the requested options."""
 
 
+class DatasetError(BilaError):
+    """A dataset's shard, futures file, manifest or split file that is missing, damaged or inconsistent."""
+
+
 class AssetError(BilaError):
     """The baked assets are missing, stale or corrupt."""
 

@@ -35,9 +35,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import os
-import queue
 import subprocess
 import sys
 import time
@@ -53,13 +51,13 @@ import numpy as np
 from tqdm import tqdm
 
 from bila_sim.config import GeneratorConfig
+from bila_sim.data import pool
 from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS, depth_to_mm
 from bila_sim.data.shards import DatasetError, EncodedEpisode, ShardReader, sha256_file, write_shard
 from bila_sim.data.splits import PIPELINES, EpisodeInfo, make_splits
 from bila_sim.episode.run import Episode, EpisodeRejected, run_episode
 from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.files import write_bytes, write_text
-from bila_sim.world import render
 
 
 def episode_rng(seed: int, index: int) -> np.random.Generator:
@@ -183,18 +181,6 @@ class _Job:
     attrs: dict
 
 
-_PROGRESS: mp.Queue | None = None
-
-
-def _init_worker(progress: mp.Queue) -> None:
-    global _PROGRESS
-    _PROGRESS = progress
-    # One worker per core: one llvmpipe thread, and one torch thread for a CAM attention provider
-    # (torch reads OMP_NUM_THREADS when it is first imported, which happens in the worker).
-    os.environ.setdefault("LP_NUM_THREADS", "1")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
 def make_shard(job: _Job, tick: Callable[[int], None] | None = None
                ) -> tuple[list[EncodedEpisode], dict[str, object], ShardStats]:
     """Run the episodes of one shard: the encoded episodes, the shard's attributes and its stats (what
@@ -225,14 +211,9 @@ def make_shard(job: _Job, tick: Callable[[int], None] | None = None
     return encoded, attrs, stats
 
 
-def _tick_local(done: int) -> None:
-    if _PROGRESS is not None:
-        _PROGRESS.put(1)
-
-
 def _run_shard(job: _Job) -> ShardStats:
     """Run the episodes of one shard and write it into the output folder (a local pool worker)."""
-    encoded, attrs, stats = make_shard(job, _tick_local)
+    encoded, attrs, stats = make_shard(job, pool.tick)
     write_shard(Path(job.out) / shard_name(job.shard), encoded, attrs, job.config.scene.image_size)
     return stats
 
@@ -369,28 +350,9 @@ def generate(out: str | Path, episodes: int, workers: int | None, seed: int, con
 
 def _run_jobs(jobs: list[_Job], workers: int, attempts: int, progress: bool) -> ShardStats:
     total = ShardStats()
-    if not jobs:
-        return total
-    # Fork starts workers fastest, but a child forked after this process rendered (a notebook that
-    # previewed a scene) inherits a GL context it cannot use and hangs in EGL: spawn then.
-    fork = sys.platform.startswith("linux") and not render.has_gl_context()
-    context = mp.get_context("fork" if fork else "spawn")
-    ticks = context.Queue()
-    bar = tqdm(total=attempts, unit="ep", disable=not progress, smoothing=0.05)
-    with context.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(ticks,)) as pool:
-        pending = [pool.apply_async(_run_shard, (job,)) for job in jobs]
-        while pending:
-            try:
-                bar.update(ticks.get(timeout=0.2))
-            except queue.Empty:
-                pass
-            for result in [r for r in pending if r.ready()]:
-                total.add(result.get())  # re-raises a worker's exception here
-                pending.remove(result)
-            bar.set_postfix(collisions=total.collisions, refresh=False)
-        while not ticks.empty():
-            bar.update(ticks.get())
-    bar.close()
+    for stats in pool.run_local(_run_shard, jobs, workers, attempts, progress, "ep",
+                                lambda: {"collisions": total.collisions}):
+        total.add(stats)
     return total
 
 

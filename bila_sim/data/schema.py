@@ -14,8 +14,10 @@ every object (instance ``position``, ``board``, ``edge_distance``), so that a st
 episode can be captioned again. Version 3 added each object's ``footprint`` on its board
 (world x, y, yaw), from which "next to" and "between" are said, measured ``edge_distance``
 to the real open edge of the furniture, gave each interaction the ``speed`` change of
-what it struck (degree words) and chose causes by the strongest contact. Readers refuse
-other versions (`bila_sim.data.shards`).
+what it struck (degree words) and chose causes by the strongest contact. Version 4 added
+the futures: a ``futures/`` folder beside the shards, one file per shard (`FUTURE_TABLES`),
+with every episode's rollouts under the execution noise (`bila_sim.data.futures`). Readers
+refuse other versions (`bila_sim.data.shards`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import json
 
 import numpy as np
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 FORMAT = "bila-episodes"
 DEPTH_SCALE = 1000.0
 """Depth is stored as uint16 millimetres; 0 means no surface within 65.535 m."""
@@ -62,6 +64,23 @@ TABLES = {
 ``str_list`` is a tuple of strings stored as one UTF-8 string per row, the JSON array of
 them (`encode_str_list`): h5py reads and writes variable-length strings natively, and
 JSON keeps any character a fact may hold."""
+
+FUTURES_FORMAT = "bila-futures"
+FUTURES = "futures"
+"""The folder of the futures files: ``futures/shard-XXXXX.h5`` holds the rollouts of the episodes of
+``shard-XXXXX.h5``, in the same rows, and ``futures/manifest.json`` indexes them."""
+FUTURE_SCALARS = {"index": "int64", "stable": "bool"}
+FUTURE_TABLES = {
+    "rollouts": {"rollout": "int16", "noise": ("float32", (4,)), "status": "str", "collision": "bool",
+                 "steps": "int32"},
+    "outcomes": {"rollout": "int16", "kind": "str", "subject": "int16", "object": "int16", "step": "int32",
+                 "cause": "int16", "evidence": "int16"},
+    "probabilities": {"kind": "str", "subject": "int16", "object": "int16", "p": "float32"},
+}
+"""Per episode: its rollouts (0 the nominal plan; ``noise`` = dx, dy in m, dyaw in rad, d release
+height in m; ``status`` "ok" or why the physics was rejected), their outcomes (each row naming its
+rollout) and the probability of every fact that holds in some noisy rollout
+(`bila_sim.episode.futures.PROBABILITY_KINDS`; p(collision) always)."""
 
 MANIFEST = "manifest.json"
 SPLITS = "splits.json"

@@ -22,9 +22,11 @@ from typing import Any
 import h5py
 import numpy as np
 
+from bila_sim.data.futures_files import FuturesReader
 from bila_sim.data.schema import (
     FIXED,
     FORMAT,
+    FUTURES,
     IMAGES,
     MANIFEST,
     SCALARS,
@@ -32,22 +34,18 @@ from bila_sim.data.schema import (
     SPLITS,
     STRINGS,
     TABLES,
-    decode_str_list,
     depth_from_mm,
     encode_str_list,
 )
-from bila_sim.errors import BilaError
+from bila_sim.data.tables import episode_rows, rows_of, write_table
+from bila_sim.episode.futures import Futures
+from bila_sim.errors import DatasetError
 from bila_sim.facts import ContactEvent, Outcome, Thing
 from bila_sim.files import replacing
 from bila_sim.language import Caption
 
 _STR = h5py.string_dtype("utf-8")
-_VLEN16 = h5py.vlen_dtype(np.int16)
 _VLEN64F = h5py.vlen_dtype(np.float64)
-
-
-class DatasetError(BilaError):
-    """A shard, manifest or split file that is missing, damaged or inconsistent."""
 
 
 def version_error(where: Path, version: object) -> DatasetError:
@@ -131,28 +129,8 @@ def write_shard(path: Path, episodes: list[EncodedEpisode], attrs: dict[str, obj
             for i, e in enumerate(episodes):
                 qpos[i] = e.initial_qpos
             for table, columns in TABLES.items():
-                _write_table(f.create_group(table, track_order=False), columns,
+                write_table(f.create_group(table, track_order=False), columns,
                              [e.tables[table] for e in episodes])
-
-
-def _write_table(group: h5py.Group, columns: dict, per_episode: list[dict[str, list]]) -> None:
-    counts = [len(next(iter(rows.values()))) if rows else 0 for rows in per_episode]
-    group.create_dataset("offset", data=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-                         track_times=False)
-    for name, spec in columns.items():
-        dtype, shape = (spec, ()) if isinstance(spec, str) else spec
-        values = [v for rows in per_episode for v in rows[name]]
-        if dtype == "vlen_int16":
-            ds = group.create_dataset(name, (len(values),), dtype=_VLEN16, track_times=False)
-            for i, v in enumerate(values):
-                ds[i] = np.asarray(v, np.int16)
-        elif dtype == "str":
-            group.create_dataset(name, data=values, dtype=_STR, track_times=False)
-        elif dtype == "str_list":
-            group.create_dataset(name, data=[encode_str_list(v) for v in values], dtype=_STR, track_times=False)
-        else:
-            data = np.array(values, dtype).reshape(len(values), *shape)
-            group.create_dataset(name, data=data, track_times=False)
 
 
 @dataclass(frozen=True)
@@ -223,6 +201,9 @@ class EpisodeRecord:
     captions: tuple[Caption, ...]
     model_xml: str
     initial_qpos: np.ndarray
+    futures: Futures | None = None
+    """The episode's rollouts under the execution noise (`bila_sim.data.futures`); None where
+    ``bila-sim futures`` gave it none. `DatasetDir.record` fills it, from the futures file."""
 
     @property
     def names(self) -> dict[int, str]:
@@ -279,19 +260,8 @@ def _captions(caps: dict[str, list]) -> tuple[Caption, ...]:
                                                     strict=True))
 
 
-def _column(values: np.ndarray, spec) -> list:
-    """A table column as read from HDF5, decoded to Python values (`ShardReader.table`)."""
-    if spec == "str":
-        return [v.decode() if isinstance(v, bytes) else v for v in values]
-    if spec == "vlen_int16":
-        return [tuple(int(x) for x in v) for v in values]
-    if spec == "str_list":
-        return [decode_str_list(v.decode() if isinstance(v, bytes) else v) for v in values]
-    return values.tolist()
-
-
-RECORD_FIELDS = tuple(f.name for f in dataclasses.fields(EpisodeRecord))
-"""The fields of an `EpisodeRecord`, each readable alone with `ShardReader.read`."""
+RECORD_FIELDS = tuple(f.name for f in dataclasses.fields(EpisodeRecord) if f.name != "futures")
+"""The fields of an `EpisodeRecord` a shard holds, each readable alone with `ShardReader.read`."""
 _TABLE_DECODERS = {"instances": _instances, "outcomes": _outcomes, "events": _events, "captions": _captions}
 _DERIVED = {"things": ("instances", _things)}
 """Record fields decoded from another field's table."""
@@ -353,18 +323,12 @@ class ShardReader:
 
     def table(self, table: str, row: int) -> dict[str, list]:
         """Rows of ``table`` belonging to the episode at ``row``."""
-        group = self.file[table]
-        lo, hi = (int(x) for x in group["offset"][row:row + 2])
-        return {name: _column(group[name][lo:hi], spec) for name, spec in TABLES[table].items()}
+        return rows_of(self.file[table], TABLES[table], row)
 
     def episode_rows(self, table: str) -> list[dict[str, list]]:
         """What `table` gives for each episode of the shard, in row order, read one column at a time (a few
         reads per shard, not per episode), for tools that go over every episode (validation, the data card)."""
-        group = self.file[table]
-        offsets = group["offset"][()]
-        columns = {name: _column(group[name][()], spec) for name, spec in TABLES[table].items()}
-        return [{name: column[offsets[k]:offsets[k + 1]] for name, column in columns.items()}
-                for k in range(len(offsets) - 1)]
+        return episode_rows(self.file[table], TABLES[table])
 
     def record(self, row: int) -> EpisodeRecord:
         """The episode at ``row``, decoded (see `EpisodeRecord`)."""
@@ -535,7 +499,33 @@ class DatasetDir:
         raise DatasetError(f"episode {index} is out of range: this dataset has episodes 0 to {last - 1}")
 
     def record(self, index: int) -> EpisodeRecord:
-        """Stored episode ``index``, decoded (see `EpisodeRecord`)."""
+        """Stored episode ``index``, decoded (see `EpisodeRecord`), with its futures."""
         path, row = self.locate(index)
         with ShardReader(path) as reader:
-            return reader.record(row)
+            record = reader.record(row)
+        return dataclasses.replace(record, futures=self._futures_at(path, row))
+
+    def futures(self, index: int) -> Futures | None:
+        """Episode ``index``'s futures (`bila_sim.episode.futures.Futures`); None if it has none."""
+        return self._futures_at(*self.locate(index))
+
+    def futures_reader(self, shard: str) -> FuturesReader | None:
+        """The futures file of shard file ``shard``, checked to belong to its bytes; None if there is none."""
+        path = self.path / FUTURES / shard
+        if not path.exists():
+            return None
+        reader = FuturesReader(path)
+        expected = next(s["sha256"] for s in self.manifest["shards"] if s["file"] == shard)
+        if reader.attrs.get("shard_sha256") != expected:
+            reader.close()
+            raise DatasetError(f"{path} was made for other bytes of {shard}: run `bila-sim futures {self.path}` "
+                               "to remake it")
+        return reader
+
+    def _futures_at(self, path: Path, row: int) -> Futures | None:
+        reader = self.futures_reader(path.name)
+        if reader is None:
+            return None
+        with reader:
+            futures = reader.episode(row)
+        return futures if futures.rollouts else None

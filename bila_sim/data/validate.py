@@ -12,18 +12,21 @@ fact holds of the episode's outcomes, objects and placement); the splits file's
 checksum, that split members exist, that the parts of a split do not overlap,
 that the paper's caption splits hold only collision episodes, that held-out
 splits keep their room or obstacle types out of training, and that every
-captioning split is nested in the CAM split that feeds it (`PIPELINES`).
+captioning split is nested in the CAM split that feeds it (`PIPELINES`); and the
+futures, where ``bila-sim futures`` made them (`check_futures`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from bila_sim.data.schema import TABLES
+from bila_sim.data.replay import made_with, rollout_outcomes
+from bila_sim.data.schema import FUTURES, MANIFEST, TABLES
 from bila_sim.data.shards import (
     THING_ROLES,
     DatasetDir,
@@ -35,7 +38,8 @@ from bila_sim.data.shards import (
     sha256_file,
 )
 from bila_sim.data.splits import COLLISION_ONLY, PARTS, PIPELINES, leaks
-from bila_sim.facts import TARGET_ID
+from bila_sim.episode.futures import Futures, FuturesOptions, rollout_noise
+from bila_sim.facts import TARGET_ID, is_collision
 from bila_sim.language.parse import CaptionParseError, caption_facts
 from bila_sim.language.truth import false_facts
 
@@ -96,11 +100,92 @@ def validate(data_dir: str | Path) -> list[str]:
         raise DatasetError("splits.json: sha256 differs from the manifest; re-run the generate command to rewrite it")
     splits = data.splits()
     _check_splits(splits, infos, manifest["config"]["dataset"])
+    futures_lines = check_futures(data)
     return [f"{data.path}: {len(manifest['shards'])} shards, {len(infos)} episodes "
             f"({sum(c for c, _, _ in infos.values())} colliding), checksums and schema valid",
             f"content sha256 (episodes and splits, without provenance): {content_sha256(digests, splits_bytes)}",
+            *futures_lines,
             *(f"split {name}: " + " / ".join(f"{p} {len(parts[p])}" for p in PARTS) + ": consistent"
               for name, parts in splits.items())]
+
+
+def check_futures(data: DatasetDir) -> list[str]:
+    """Check the futures files against their manifest, their shards and the noise model; the report lines.
+
+    Each file must be the manifest's bytes and belong to its shard's (its rows the shard's episodes); each
+    episode's rollouts are numbered 0, 1, ... with the noise `rollout_noise` draws (stored as float32),
+    rollout 0 (no noise) has exactly the stored outcome, a rollout's collision flag and the episode's
+    probabilities and stability are what its rollouts give, and the manifest's counts are the files'."""
+    folder = data.path / FUTURES
+    if not folder.exists():
+        return [f"futures: none (run `bila-sim futures {data.path}` to simulate the rollouts)"]
+    try:
+        index = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        raise DatasetError(f"{folder / MANIFEST} is missing or unreadable: the futures run was interrupted; "
+                           f"re-run `bila-sim futures {data.path}`") from None
+    options = made_with(data).futures
+    shards = {s["file"]: s for s in data.manifest["shards"]}
+    with_futures = noisy = stable = 0
+    for entry in index["files"]:
+        path = data.path / entry["file"]
+        name = Path(entry["file"]).name
+        if not path.exists() or sha256_file(path) != entry["sha256"]:
+            raise DatasetError(f"{entry['file']}: missing, or its sha256 differs from {FUTURES}/{MANIFEST}; delete it "
+                               f"and re-run `bila-sim futures {data.path}`")
+        with ShardReader(data.path / name) as shard:
+            indices, outcomes = shard.column("index").tolist(), shard.episode_rows("outcomes")
+        reader = data.futures_reader(name)
+        assert reader is not None and name in shards
+        with reader:
+            stored, episodes = reader.stored(), reader.all()
+        if [f.index for f in episodes] != indices:
+            raise DatasetError(f"{entry['file']}: its rows are not the episodes of {name}; re-run `bila-sim futures`")
+        for (scalars, tables), futures, rows in zip(stored, episodes, outcomes, strict=True):
+            if fault := _futures_fault(futures, scalars, tables, rows, data.seed, options):
+                raise DatasetError(f"{entry['file']}: episode {futures.index}: {fault}; delete the file and re-run "
+                                   f"`bila-sim futures {data.path}`")
+            if futures.rollouts:
+                with_futures += 1
+                noisy += len(futures.rollouts) - 1
+                stable += bool(futures.noisy) and futures.stable
+    if (index["episodes"], index["noisy_rollouts"], index["stable"]) != (with_futures, noisy, stable):
+        raise DatasetError(f"{FUTURES}/{MANIFEST}: its counts differ from the files'; re-run `bila-sim futures`")
+    return [f"futures: {with_futures} episodes, {noisy} noisy rollouts ({options.position_sd * 1000:g} mm, "
+            f"{options.yaw_sd:g} degrees, release {options.release_sd * 1000:g} mm); the nominal rollout reproduces "
+            f"the stored outcome in all {with_futures}; probabilities and stability consistent; {stable} stable"]
+
+
+def _futures_fault(futures: Futures, scalars: dict, tables: dict, outcome_rows: dict, seed: int,
+                   options: FuturesOptions) -> str | None:
+    """The first inconsistency of one episode's stored futures, or None."""
+    rollouts = futures.rollouts
+    if [r.index for r in rollouts] != list(range(len(rollouts))):
+        return "its rollouts are not numbered 0, 1, ..."
+    if not rollouts:
+        return None
+    for r in rollouts:
+        drawn = np.float32(rollout_noise(seed, futures.index, r.index, options)).astype(np.float64)
+        if not np.array_equal(r.noise, drawn):
+            return f"rollout {r.index} stores noise {r.noise.tolist()}, the noise model draws {drawn.tolist()}"
+        if not r.ok and r.outcomes:
+            return f"rollout {r.index} was rejected ({r.status}) but has outcomes"
+    if set(tables["outcomes"]["rollout"]) - {r.index for r in rollouts}:
+        return "an outcome names a rollout that is not stored"
+    if [bool(c) for c in tables["rollouts"]["collision"]] != [is_collision(r.outcomes) for r in rollouts]:
+        return "a rollout's collision flag is not what its outcomes say"
+    nominal, stored_outcomes = rollouts[0], decode_rows("outcomes", {"outcomes": outcome_rows})
+    if not nominal.ok or rollout_outcomes(nominal.outcomes) != rollout_outcomes(stored_outcomes):
+        return "its nominal rollout (0) does not have the stored outcome"
+    probs = futures.probabilities
+    pr = tables["probabilities"]
+    stored = {(k, int(s), int(o)): float(p) for k, s, o, p in zip(pr["kind"], pr["subject"], pr["object"], pr["p"],
+                                                                  strict=True)}
+    if stored != {key: float(np.float32(p)) for key, p in probs.items()}:
+        return "its stored probabilities are not the frequencies of its noisy rollouts"
+    if bool(scalars["stable"]) != futures.stable:
+        return f"it is stored as {'stable' if scalars['stable'] else 'unstable'}, its rollouts say otherwise"
+    return None
 
 
 def check_tables(rows: dict[str, dict[str, list]]) -> str | None:
