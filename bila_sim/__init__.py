@@ -18,8 +18,25 @@ made for people, is not imported here). Quick start::
 __version__ = "0.1.0"
 
 from bila_sim.config import GeneratorConfig, load_config  # noqa: E402
-from bila_sim.data import DatasetDir, DatasetError, EpisodeRecord, InstanceRecord, episode_rng, generate  # noqa: E402
-from bila_sim.episode import Episode, GeometricAttention, MotionOptions, PlacementPolicy, Plan, run_episode  # noqa: E402
+from bila_sim.data import (  # noqa: E402
+    DatasetDir,
+    DatasetError,
+    EpisodeRecord,
+    InstanceRecord,
+    episode_rng,
+    futures,
+    generate,
+)
+from bila_sim.episode import (  # noqa: E402
+    Episode,
+    Futures,
+    FuturesOptions,
+    GeometricAttention,
+    MotionOptions,
+    PlacementPolicy,
+    Plan,
+    run_episode,
+)
 from bila_sim.errors import (  # noqa: E402
     AssetError,
     BilaError,
@@ -65,10 +82,10 @@ from bila_sim.world import (  # noqa: E402
 __all__ = [
     "DESTINATIONS", "DESTINATION_ID", "FIRST_OBSTACLE_ID", "FOREARM_ID", "HAND_ID", "HEAD_CAMERA", "OBJECTS",
     "OUTCOME_KINDS", "ROOMS", "TARGET_ID", "AssetError", "BilaError", "ConfigError", "ContactEvent", "DatasetDir",
-    "DatasetError", "Episode", "EpisodeRecord", "GeneratorConfig", "GeometricAttention", "Instance",
-    "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation", "Outcome", "PlacementPolicy",
-    "Plan", "Scene", "SceneOptions", "SceneSamplingError", "Thing", "UnknownNameError", "episode_rng", "generate",
-    "get_destination", "get_object", "get_room", "instance_boxes", "is_collision", "load_config", "make_scene",
-    "observation_strip", "obstacles", "run_episode", "sample_scene", "scene_things", "targets",
-    "touched_obstacles",
+    "DatasetError", "Episode", "EpisodeRecord", "Futures", "FuturesOptions", "GeneratorConfig", "GeometricAttention",
+    "Instance", "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation", "Outcome",
+    "PlacementPolicy", "Plan", "Scene", "SceneOptions", "SceneSamplingError", "Thing", "UnknownNameError",
+    "episode_rng", "futures", "generate", "get_destination", "get_object", "get_room", "instance_boxes",
+    "is_collision", "load_config", "make_scene", "observation_strip", "obstacles", "run_episode", "sample_scene",
+    "scene_things", "targets", "touched_obstacles",
 ]

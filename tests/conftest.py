@@ -27,13 +27,15 @@ TINY_EPISODES, TINY_SEED, TINY_WORKERS, TINY_SHARD_SIZE = 24, 0, 2, 12
 
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory) -> Path:
-    """The tiny dataset folder (manifest, splits, two shards), generated for real by `bila_sim.generate`."""
+    """The tiny dataset folder (manifest, splits, two shards), generated for real by `bila_sim.generate`, with
+    the futures of the default rollout counts (`bila_sim.futures`)."""
     import bila_sim
 
     default = bila_sim.GeneratorConfig()
     config = dataclasses.replace(default, dataset=dataclasses.replace(default.dataset, shard_size=TINY_SHARD_SIZE))
     out = tmp_path_factory.mktemp("tiny") / "data"
     bila_sim.generate(out, TINY_EPISODES, TINY_WORKERS, TINY_SEED, config, progress=False)
+    bila_sim.futures(out, workers=TINY_WORKERS, progress=False)
     return out
 
 

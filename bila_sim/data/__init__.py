@@ -2,8 +2,10 @@
 splits, checks, replays, summaries, loaders and exports, and the run-folder format of captioner runs."""
 
 from bila_sim.data.export import ExportReport, export
+from bila_sim.data.futures import FuturesSummary, futures
+from bila_sim.data.futures_files import FuturesReader
 from bila_sim.data.generate import encode_episode, episode_rng, generate
-from bila_sim.data.loader import FIELDS, VARIABLE_FIELDS, EpisodeDataset, collate
+from bila_sim.data.loader import FIELDS, FUTURE_FIELDS, VARIABLE_FIELDS, EpisodeDataset, collate
 from bila_sim.data.ray_cluster import check_ray_address, connect_ray
 from bila_sim.data.replay import ReplayReport, replay, replay_frames
 from bila_sim.data.run_outputs import (
@@ -39,8 +41,10 @@ __all__ = [
     "DEPTH_SCALE", "MANIFEST", "PARTS", "PIPELINES", "SCHEMA_VERSION", "SPLITS", "DatasetDir", "DatasetError",
     "EpisodeRecord", "InstanceRecord", "ReplayReport", "ShardReader", "depth_from_mm", "depth_to_mm", "encode_episode",
     "episode_rng", "generate", "replay", "replay_frames", "validate",
+    # futures under the execution noise (bila_sim/data/futures.py, docs/futures.md)
+    "FuturesReader", "FuturesSummary", "futures",
     # loading with other tools (bila_sim/data/loader.py, docs/loading.md)
-    "FIELDS", "VARIABLE_FIELDS", "EpisodeDataset", "ExportReport", "collate", "export",
+    "FIELDS", "FUTURE_FIELDS", "VARIABLE_FIELDS", "EpisodeDataset", "ExportReport", "collate", "export",
     # connecting to Ray (bila_sim/data/ray_cluster.py): generation and the table of bila_model
     "check_ray_address", "connect_ray",
     # the run-folder format (bila_sim/data/run_outputs.py): bila_model writes it, bila-sim browse reads it

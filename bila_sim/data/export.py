@@ -15,8 +15,10 @@ millimetres, 0 where nothing was hit), the scalars and strings of the schema, th
 as 3x3 / 4x4 arrays, the captions (all, with their ``stated`` outcomes and canonical
 ``facts``, and per language), and the outcome, instance and event lists with the field
 names of `bila_sim.Outcome`, `InstanceRecord` and `ContactEvent` (schema 2: evidence and
-impulses, each object's head-camera position, board, edge distance and footprint). ``model_xml`` and
-``initial_qpos`` (for replays) stay in the bila folder.
+impulses, each object's head-camera position, board, edge distance and footprint); and the futures
+(schema 4, `bila_sim.data.futures`): ``p_collision`` (NaN without futures), ``futures_stable``, the
+``probabilities`` of every fact and the ``rollouts`` with their noise and outcomes (empty without).
+``model_xml`` and ``initial_qpos`` (for replays) stay in the bila folder.
 ``datasets`` is imported only here, when an export runs (an optional dependency).
 
 ``lerobot`` is not offered: no release of the ``lerobot`` package installs beside bila's
@@ -37,7 +39,9 @@ from bila_sim.data.loader import episode_locations
 from bila_sim.data.schema import MANIFEST, SCHEMA_VERSION
 from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, ShardReader
 from bila_sim.data.splits import PARTS
+from bila_sim.episode.futures import Futures
 from bila_sim.errors import ConfigError, MissingDependencyError
+from bila_sim.facts import is_collision
 from bila_sim.files import replacing
 
 FORMATS = ("hf",)
@@ -127,6 +131,14 @@ def hf_features():
         "events": seq({"a": value("uint8"), "b": value("uint8"), "onset": value("int32"), "offset": value("int32"),
                        "peak_force": value("float32"), "location": seq(value("float32"), length=3),
                        "impulse": value("float32")}),
+        "p_collision": value("float32"), "futures_stable": value("bool"),
+        "probabilities": seq({"kind": value("string"), "subject": value("int16"), "object": value("int16"),
+                              "p": value("float32")}),
+        "rollouts": seq({"rollout": value("int16"), "noise": seq(value("float32"), length=4),
+                         "status": value("string"), "collision": value("bool"),
+                         "outcomes": seq({"kind": value("string"), "subject": value("int16"),
+                                          "object": value("int16"), "step": value("int32"),
+                                          "cause": value("int16"), "evidence": value("int16")})}),
     })
 
 
@@ -140,8 +152,8 @@ def _png(image: np.ndarray) -> dict[str, object]:
     return {"bytes": data.tobytes(), "path": None}
 
 
-def hf_row(reader: ShardReader, row: int) -> dict[str, object]:
-    """One exported row (images as PNG bytes) of the episode at ``row`` of a shard."""
+def hf_row(reader: ShardReader, row: int, futures: Futures | None = None) -> dict[str, object]:
+    """One exported row (images as PNG bytes) of the episode at ``row`` of a shard, with its ``futures``."""
     r: EpisodeRecord = reader.record(row)
     out: dict[str, object] = {
         "index": r.index, "room": r.room, "destination": r.destination, "target": r.target,
@@ -168,6 +180,15 @@ def hf_row(reader: ShardReader, row: int) -> dict[str, object]:
                        "footprint": list(i.footprint) if i.footprint else None} for i in r.instances],
         "events": [{"a": e.a, "b": e.b, "onset": e.onset, "offset": e.offset, "peak_force": e.peak_force,
                     "location": list(e.location), "impulse": e.impulse} for e in r.events],
+        "p_collision": futures.p("collision") if futures else math.nan,
+        "futures_stable": futures.stable if futures else False,
+        "probabilities": [{"kind": k, "subject": s, "object": o, "p": p}
+                          for (k, s, o), p in (futures.probabilities.items() if futures else ())],
+        "rollouts": [{"rollout": x.index, "noise": x.noise.tolist(), "status": x.status,
+                      "collision": is_collision(x.outcomes),
+                      "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step,
+                                    "cause": o.cause, "evidence": o.evidence} for o in x.outcomes]}
+                     for x in (futures.rollouts if futures else ())],
     })
     return out
 
@@ -221,7 +242,7 @@ def export_hf(root: str | Path, out: str | Path, splits: list[str] | None = None
                             file, row = where[index]
                             if file not in readers:
                                 readers[file] = ShardReader(data.path / file)
-                            rows.append(hf_row(readers[file], row))
+                            rows.append(hf_row(readers[file], row, data.futures(index)))
                         columns = {name: [r[name] for r in rows] for name in features}
                         ds.Dataset.from_dict(columns, features=features).to_parquet(path, batch_size=ROWS_PER_GROUP)
             shutil.copyfile(data.path / MANIFEST, tmp / "bila_manifest.json")

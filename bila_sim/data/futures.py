@@ -283,14 +283,13 @@ def write_futures_index(data: DatasetDir) -> dict:
             if reader.attrs.get("shard_sha256") != shard["sha256"]:
                 raise DatasetError(f"{path} was made for other bytes of {shard['file']}; run `bila-sim futures "
                                    f"{data.path}` to remake it")
-            episodes = reader.all()
+            episodes = [f for f in reader.all() if f.rollouts]  # those with futures
         noisy = [len(f.rollouts) - 1 for f in episodes]
         counts.update(noisy)
         for f in episodes:
-            if f.noisy:
-                with_noise += 1
-                stable += f.stable
-                uncertain += 0.0 < f.p("collision") < 1.0
+            with_noise += bool(f.noisy)
+            stable += f.stable
+            uncertain += bool(f.noisy) and 0.0 < f.p("collision") < 1.0
         files.append({"file": f"{FUTURES}/{shard['file']}", "sha256": sha256_file(path), "episodes": len(episodes),
                       "noisy_rollouts": sum(noisy)})
     manifest = {"format": FUTURES_FORMAT, "schema_version": SCHEMA_VERSION, "seed": data.seed,

@@ -19,6 +19,7 @@ example.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
@@ -27,9 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from bila_sim.data.futures_files import FuturesReader
 from bila_sim.data.schema import FIXED, IMAGES, SCALARS
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.data.splits import PARTS
+from bila_sim.episode.futures import Futures
 from bila_sim.errors import ConfigError
 
 IMAGE_FIELDS = tuple(IMAGES)
@@ -43,15 +46,19 @@ ARRAY_FIELDS = tuple(FIXED)
 """placement (x, y, z, yaw), placement_pixel (u, v), head/target intrinsics (3, 3) and
 extrinsics (4, 4): fixed-shape arrays."""
 VARIABLE_FIELDS = ("initial_qpos", "instances", "things", "events", "outcomes", "captions", "captions_en",
-                   "captions_ja")
+                   "captions_ja", "futures")
 """Fields whose length varies by episode: `InstanceRecord`, `Thing` (target and obstacles),
 `ContactEvent`, `Outcome` and `Caption` tuples, the caption texts of one language, the
 settled state."""
-FIELDS = (*IMAGE_FIELDS, *SCALAR_FIELDS, *STRING_FIELDS, *ARRAY_FIELDS, *VARIABLE_FIELDS)
+FUTURE_FIELDS = ("p_collision", "futures")
+"""From the futures files (``bila-sim futures``): p(collision) over the noisy rollouts (float, NaN for an
+episode without futures) and the `bila_sim.episode.futures.Futures` (None without)."""
+FIELDS = tuple(dict.fromkeys((*IMAGE_FIELDS, *SCALAR_FIELDS, *STRING_FIELDS, *ARRAY_FIELDS, *VARIABLE_FIELDS,
+                              *FUTURE_FIELDS)))
 """Every field an `EpisodeDataset` can return, by the `EpisodeRecord` attribute it matches."""
 DEFAULT_FIELDS = ("index", "rgb", "depth", "segmentation", "target_rgb", "collision", "captions_en")
 
-_INHERITED: list[dict[str, ShardReader]] = []
+_INHERITED: list[dict[str, ShardReader | FuturesReader | None]] = []
 """Readers a forked process inherited from its parent: kept referenced and never used or
 closed in the child (HDF5 handles must not cross a fork)."""
 
@@ -122,8 +129,10 @@ class EpisodeDataset:
                                f"run `bila-sim validate {data.path}` and regenerate the missing shards")
         self._where = [where[i] for i in self.indices]
         self.transform = transform
+        self._data = data
         self._pid: int | None = None
         self._readers: dict[str, ShardReader] = {}
+        self._futures: dict[str, FuturesReader | None] = {}
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -132,30 +141,43 @@ class EpisodeDataset:
         if not -len(self) <= i < len(self):
             raise IndexError(f"item {i} out of range: this dataset has {len(self)} episodes")
         file, row = self._where[i]
-        item = read_fields(self._reader(file), row, self.fields)
+        item = read_fields(self._reader(file), row, [f for f in self.fields if f not in FUTURE_FIELDS])
+        if any(f in FUTURE_FIELDS for f in self.fields):
+            futures = self._futures_of(file, row)
+            values = {"futures": futures, "p_collision": futures.p("collision") if futures else math.nan}
+            item = {name: item[name] if name in item else values[name] for name in self.fields}
         return self.transform(item) if self.transform is not None else item
 
     def _reader(self, file: str) -> ShardReader:
         pid = os.getpid()
         if self._pid != pid:  # first read in this process (a fresh object, or a forked copy)
-            if self._readers:
-                _INHERITED.append(self._readers)
-            self._readers, self._pid = {}, pid
+            if self._readers or self._futures:
+                _INHERITED.append({**self._readers, **{f"futures/{k}": v for k, v in self._futures.items()}})
+            self._readers, self._futures, self._pid = {}, {}, pid
         reader = self._readers.get(file)
         if reader is None:
             reader = self._readers[file] = ShardReader(self.root / file)
         return reader
 
+    def _futures_of(self, file: str, row: int) -> Futures | None:
+        """The futures of the episode at ``row`` of shard ``file`` (None without); `_reader` runs first."""
+        if file not in self._futures:
+            self._futures[file] = self._data.futures_reader(file)
+        reader = self._futures[file]
+        futures = reader.episode(row) if reader is not None else None
+        return futures if futures is not None and futures.rollouts else None
+
     def close(self) -> None:
         """Close the shard files this process opened (they reopen on the next read)."""
         if self._pid == os.getpid():
-            for reader in self._readers.values():
-                reader.close()
-        self._readers, self._pid = {}, None
+            for reader in [*self._readers.values(), *self._futures.values()]:
+                if reader is not None:
+                    reader.close()
+        self._readers, self._futures, self._pid = {}, {}, None
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        state["_readers"], state["_pid"] = {}, None  # open files never travel to another process
+        state["_readers"], state["_futures"], state["_pid"] = {}, {}, None  # open files never travel
         return state
 
     @staticmethod

@@ -148,7 +148,7 @@ def check_futures(data: DatasetDir) -> list[str]:
             if futures.rollouts:
                 with_futures += 1
                 noisy += len(futures.rollouts) - 1
-                stable += bool(futures.noisy) and futures.stable
+                stable += futures.stable
     if (index["episodes"], index["noisy_rollouts"], index["stable"]) != (with_futures, noisy, stable):
         raise DatasetError(f"{FUTURES}/{MANIFEST}: its counts differ from the files'; re-run `bila-sim futures`")
     return [f"futures: {with_futures} episodes, {noisy} noisy rollouts ({options.position_sd * 1000:g} mm, "

@@ -1,6 +1,7 @@
 """One episode: plan a placement from an attention map, execute it, turn contacts into outcomes."""
 
 from bila_sim.episode.events import ContactRecorder, derive_outcomes
+from bila_sim.episode.futures import FutureFacts, Futures, FuturesOptions, Rollout, future_facts, run_rollout
 from bila_sim.episode.policy import (
     ATTENTION_ENTRY_POINTS,
     AttentionProvider,
@@ -16,6 +17,8 @@ __all__ = [
     "ATTENTION_ENTRY_POINTS", "ActionResult", "AttentionProvider", "ContactRecorder", "Episode", "EpisodeRejected",
     "GeometricAttention", "MotionOptions", "PlacementPolicy", "Plan", "act", "approach_path", "attention_providers",
     "derive_outcomes", "make_attention", "run_episode",
+    # futures under the execution noise (bila_sim/episode/futures.py, docs/futures.md)
+    "FutureFacts", "Futures", "FuturesOptions", "Rollout", "future_facts", "run_rollout",
     # the dm_env task (bila_sim/episode/task.py, docs/loading.md), imported on first use: it needs dm_env
     "PlacementTask", "placement_reward", "plan_from_pixel",
 ]

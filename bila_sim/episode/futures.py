@@ -212,7 +212,8 @@ class Futures:
 
     @property
     def stable(self) -> bool:
-        return stable(self.nominal, self.facts)
+        """Whether there are noisy rollouts and every one has the nominal's facts."""
+        return bool(self.noisy) and stable(self.nominal, self.facts)
 
     def p(self, kind: str, subject: int = -1, obj: int = -1) -> float:
         """The probability of one fact (0.0 when no noisy rollout has it; NaN without noisy rollouts)."""

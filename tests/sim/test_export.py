@@ -57,6 +57,18 @@ def _assert_row_is_record(row: dict, record) -> None:
     assert [(e["a"], e["b"], e["onset"], e["offset"], e["impulse"]) for e in row["events"]] == \
         [(e.a, e.b, e.onset, e.offset, e.impulse) for e in record.events]
     assert np.allclose([e["peak_force"] for e in row["events"]], [e.peak_force for e in record.events], rtol=0)
+    f = record.futures
+    if f is None:
+        assert np.isnan(row["p_collision"]) and row["rollouts"] == [] and row["probabilities"] == []
+        return
+    assert row["p_collision"] == np.float32(f.p("collision")) and row["futures_stable"] == f.stable
+    assert {(p["kind"], p["subject"], p["object"]): p["p"] for p in row["probabilities"]} == \
+        {key: float(np.float32(p)) for key, p in f.probabilities.items()}
+    assert [(x["rollout"], x["status"], [(o["kind"], o["subject"], o["object"], o["step"]) for o in x["outcomes"]])
+            for x in row["rollouts"]] == \
+        [(x.index, x.status, [(o.kind, o.subject, o.object, o.step) for o in x.outcomes]) for x in f.rollouts]
+    assert np.array_equal(np.array([x["noise"] for x in row["rollouts"]], np.float32),
+                          np.array([x.noise for x in f.rollouts], np.float32))
 
 
 def test_loads_back_with_datasets_and_equals_the_records(tiny_data, exported, tmp_path):
@@ -67,8 +79,9 @@ def test_loads_back_with_datasets_and_equals_the_records(tiny_data, exported, tm
     assert isinstance(loaded["train"].features["rgb"], datasets.Image)
     for split, part in (("train", "train"), ("validation", "val"), ("test", "test")):
         assert loaded[split]["index"] == splits["caption"][part]
-    for row in loaded["train"]:
+    for row in [*loaded["train"], *loaded["test"]]:
         _assert_row_is_record(row, data.record(row["index"]))
+    assert any(row["rollouts"] for row in loaded["test"])  # caption/test is in cam/test: the most rollouts
 
 
 def test_every_split_is_a_configuration_named_in_the_readme(tiny_data, exported, tmp_path):

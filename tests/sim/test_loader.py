@@ -18,9 +18,17 @@ def _same(value, expected) -> bool:
     return value == expected
 
 
+def _rollouts(futures) -> list | None:
+    return None if futures is None else [(r.index, r.noise.tolist(), r.status, r.outcomes) for r in futures.rollouts]
+
+
 def _expected(record, name: str):
     if name in ("captions_en", "captions_ja"):
         return record.texts(name[-2:])
+    if name == "p_collision":
+        return record.futures.p("collision") if record.futures else float("nan")
+    if name == "futures":
+        return _rollouts(record.futures)
     return getattr(record, name)
 
 
@@ -31,8 +39,13 @@ def test_every_field_equals_the_typed_record(tiny_data):
     for i, index in enumerate(dataset.indices):
         item, record = dataset[i], data.record(index)
         assert list(item) == list(FIELDS)
+        assert record.futures is not None  # cam/val episodes get the futures' most rollouts
         for name in FIELDS:
-            assert _same(item[name], _expected(record, name)), name
+            value = _rollouts(item[name]) if name == "futures" else item[name]
+            if name == "p_collision":
+                assert value == _expected(record, name) and 0.0 <= value <= 1.0
+                continue
+            assert _same(value, _expected(record, name)), name
     assert dataset[-1]["index"] == dataset.indices[-1]
     with pytest.raises(IndexError):
         dataset[len(dataset)]
