@@ -51,17 +51,21 @@ preview: $(STAMP)
 	mkdir -p out
 	$(BIN)/bila-sim preview --seed $(SEED) --out out/preview.png
 
-# The main job on a small embedded default: 64 episodes, checked, one shown, a card.
+# The main job on a small embedded default: 64 episodes and their futures, checked, one shown, a card.
 demo: $(STAMP)
 	mkdir -p data out
 	$(BIN)/bila-sim generate --out data/demo --episodes 64 --workers $(WORKERS) --seed $(SEED)
+	$(BIN)/bila-sim futures data/demo --workers $(WORKERS)
 	$(BIN)/bila-sim validate data/demo --independent
 	$(BIN)/bila-sim show data/demo --episode 0 --out out/demo-episode-0.png
 	$(BIN)/bila-sim card data/demo --out out/demo-card.md
 
+# Each episode's futures under the execution noise follow (configs/default.json's `futures`: 8 noisy
+# rollouts for cam's val and test parts, docs/futures.md); `bila-sim futures $(DATA) --rollouts K` adds more.
 dataset: $(STAMP)
 	mkdir -p data
 	$(BIN)/bila-sim generate --out $(DATA) $(DATASET_ARGS) --workers $(WORKERS) --seed $(SEED)
+	$(BIN)/bila-sim futures $(DATA) --workers $(WORKERS)
 	$(BIN)/bila-sim validate $(DATA) --independent
 
 # The data card; its caption baselines' scores are those `make base-rates` wrote for the same

@@ -23,8 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bila_sim.data.schema import FORMAT, MANIFEST, SCHEMA_VERSION, SPLITS
+from bila_sim.data.futures_files import FuturesReader
+from bila_sim.data.schema import FORMAT, FUTURES, MANIFEST, SCHEMA_VERSION, SPLITS
 from bila_sim.data.shards import DatasetError, ShardReader, decode_rows, sha256_file, version_error
+from bila_sim.episode.futures import Futures
 from bila_sim.facts import FIRST_OBSTACLE_ID, STATES, Outcome, Thing
 from bila_sim.language import FIXED_CONSEQUENCE, codes, describe, primary_object, template_caption
 
@@ -54,6 +56,8 @@ class EpisodeSummary:
     things: tuple[Thing, ...]
     names: dict[int, str]
     """Catalogue name of every instance id (what outcome subjects and objects refer to)."""
+    futures: Futures | None = None
+    """Its rollouts under the execution noise (`bila_sim.data.futures`); None without."""
 
 
 @dataclass(frozen=True)
@@ -91,7 +95,7 @@ def load_facts(data_dir: Path) -> DatasetFacts:
                                "run `bila-sim generate` again to rebuild it")
         size += path.stat().st_size
         with ShardReader(path) as reader:
-            episodes += _shard_episodes(reader)
+            episodes += _shard_episodes(reader, _shard_futures(data_dir, entry))
             attrs = reader.attrs
         attempts += int(attrs["attempts"])
         rejected += [(int(r["index"]), str(r["reason"])) for r in json.loads(attrs["rejected"])]
@@ -118,7 +122,19 @@ def _read_manifest(data_dir: Path) -> dict:
     return manifest
 
 
-def _shard_episodes(reader: ShardReader) -> list[EpisodeSummary]:
+def _shard_futures(data_dir: Path, entry: dict) -> list[Futures | None] | None:
+    """The futures of a shard's episodes by row (None for one without), or None if the shard has no futures file."""
+    path = data_dir / FUTURES / entry["file"]
+    if not path.is_file():
+        return None
+    with FuturesReader(path) as reader:
+        if reader.attrs.get("shard_sha256") != entry["sha256"]:
+            raise DatasetError(f"{path} was made for other bytes of {entry['file']}: run `bila-sim futures "
+                               f"{data_dir}` to remake it")
+        return [f if f.rollouts else None for f in reader.all()]
+
+
+def _shard_episodes(reader: ShardReader, futures: list[Futures | None] | None) -> list[EpisodeSummary]:
     columns = {name: reader.column(name) for name in
                ("index", "collision", "room", "destination", "target", "placement_mode", "placement_surface")}
     tables = {name: reader.episode_rows(name) for name in ("instances", "outcomes", "captions")}
@@ -133,7 +149,8 @@ def _shard_episodes(reader: ShardReader) -> list[EpisodeSummary]:
             tuple(n for n, r in zip(inst["name"], inst["role"], strict=True) if r == "obstacle"),
             tuple(o.kind for o in outcomes),
             tuple(zip(rows["captions"]["lang"], rows["captions"]["text"], strict=True)),
-            outcomes, decode_rows("things", rows), dict(zip(inst["id"], inst["name"], strict=True))))
+            outcomes, decode_rows("things", rows), dict(zip(inst["id"], inst["name"], strict=True)),
+            futures[row] if futures is not None else None))
     return out
 
 

@@ -54,6 +54,7 @@ from bila_sim.language import (
     japanese_tokenizer_name,
     japanese_tokens,
 )
+from bila_sim.report.card_futures import futures_section
 from bila_sim.report.strips import PANEL, PANELS, pick_examples, write_pictures
 from bila_sim.world import catalog
 
@@ -198,8 +199,9 @@ def render_card(facts: DatasetFacts, pictures: Sequence[str], tokenizers: dict[s
                 baselines: Baselines) -> str:
     """The whole card as Markdown text."""
     sections = [_title(facts), _purpose(), _generation(facts), _sizes(facts), _distributions(facts),
-                _outcomes(facts), _language(facts, tokenizers), _baselines(baselines), _examples(facts),
-                _random_captions(facts), _pictures(pictures), _limitations(facts), _license(), _checksum(facts)]
+                _outcomes(facts), futures_section(facts, _table), _language(facts, tokenizers),
+                _baselines(baselines), _examples(facts), _random_captions(facts), _pictures(pictures),
+                _limitations(facts), _license(), _checksum(facts)]
     return "\n".join(line for section in sections for line in [*section, ""]).rstrip("\n") + "\n"
 
 

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import cv2
+import h5py
 import pytest
 
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
@@ -25,7 +26,7 @@ from bila_sim.report.card import english_tokenizer, write_card
 from bila_sim.world import catalog
 
 SECTIONS = ("## Purpose", "## How it was generated", "## Sizes and splits", "## Distributions", "## Outcomes",
-            "## Language", "## Caption baselines", "## Example captions", "## Random captions",
+            "## Futures", "## Language", "## Caption baselines", "## Example captions", "## Random captions",
             "## Example pictures", "## Known limitations", "## License", "## Checksum")
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -82,6 +83,43 @@ def test_card_numbers_match_the_data(data_dir: Path, card: Path):
     with ShardReader(data_dir / "shard-00000.h5") as reader:
         assert json.loads(reader.attrs["provenance"])["git_revision"] in text
     assert "| `dataset.shard_size` | `12` |" in text
+
+
+def _rollout_facts(rows: list[tuple[str, int, int]]) -> tuple:
+    """docs/futures.md's facts of one rollout from its outcome rows (kind, subject, object) in order: whether it
+    collides, what is touched, the primary obstacle, the consequences."""
+    touched = {o for k, _, o in rows if k in ("hit", "lands_on", "knocks") and o >= 5}
+    primary = next((o for test in (lambda k, s: k == "lands_on", lambda k, s: k == "hit" and s == 4,
+                                   lambda k, s: k == "hit") for k, s, o in rows if test(k, s)), -1)
+    consequences = {(k, s, o if k == "lands_on" else -1) for k, s, o in rows
+                    if k in ("tips_over", "falls_off", "rolls", "pushed", "lands_on")}
+    return any(k in ("hit", "lands_on") for k, _, _ in rows), touched, primary, consequences
+
+
+def test_the_futures_section_counts_the_stable_episodes_of_each_part(data_dir: Path, card: Path):
+    """Recomputed from the futures files with h5py alone: per episode, every noisy rollout's facts from
+    its outcome rows, against rollout 0's."""
+    text = card.read_text(encoding="utf-8")
+    splits = json.loads((data_dir / "splits.json").read_text())
+    stable: dict[int, bool] = {}
+    for path in sorted((data_dir / "futures").glob("shard-*.h5")):
+        with h5py.File(path, "r") as f:
+            ro, oc = f["rollouts/offset"][()], f["outcomes/offset"][()]
+            kinds = [k.decode() for k in f["outcomes/kind"][()]]
+            subjects, objects, which = f["outcomes/subject"][()], f["outcomes/object"][()], f["outcomes/rollout"][()]
+            for row, index in enumerate(f["index"][()].tolist()):
+                rows: dict[int, list] = {r: [] for r in range(ro[row + 1] - ro[row])}
+                for i in range(oc[row], oc[row + 1]):
+                    rows[int(which[i])].append((kinds[i], int(subjects[i]), int(objects[i])))
+                if len(rows) > 1:
+                    stable[index] = all(_rollout_facts(rows[r]) == _rollout_facts(rows[0]) for r in rows)
+    for part in ("val", "test"):
+        members = [k for k in splits["cam"][part] if k in stable]
+        assert members, part  # cam's val and test parts get the most rollouts
+        share = f"{sum(stable[k] for k in members) / len(members):.1%}"
+        row = next(line for line in text.splitlines() if line.startswith(f"| cam/{part} |"))
+        assert f"| {len(members)} of {len(splits['cam'][part])} |" in row
+        assert row.split("|")[-4].strip() == share, row
 
 
 def test_english_vocabulary_is_recomputed_alike(data_dir: Path, card: Path):
