@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 
 from bila_sim.data.schema import FUTURE_SCALARS, FUTURE_TABLES, FUTURES_FORMAT, SCHEMA_VERSION
-from bila_sim.data.tables import episode_rows, rows_of, write_table
+from bila_sim.data.tables import TableFile, episode_rows, rows_of, write_table
 from bila_sim.episode.futures import Futures, Rollout
 from bila_sim.errors import DatasetError
 from bila_sim.facts import Outcome, is_collision
@@ -55,40 +55,24 @@ def write_futures(path: Path, episodes: list[Futures], attrs: dict[str, object])
                 write_table(f.create_group(table, track_order=False), columns, [t[table] for _, t in encoded])
 
 
-class FuturesReader:
+class FuturesReader(TableFile):
     """Read access to one futures file; episodes by their row (the same as in their shard)."""
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        try:
-            self.file = h5py.File(self.path, "r")
-        except (OSError, ValueError) as error:
-            raise DatasetError(f"{self.path}: not a readable futures file ({error}); delete it and run "
-                               "`bila-sim futures` again to remake it") from None
-        if self.file.attrs.get("format") != FUTURES_FORMAT:
-            self.close()
-            raise DatasetError(f"{self.path}: not a bila futures file; delete it and run `bila-sim futures`")
-        if int(self.file.attrs.get("schema_version", -1)) != SCHEMA_VERSION:
-            version = self.file.attrs.get("schema_version")
-            self.close()
-            raise DatasetError(f"{self.path} was written with schema version {version}; this bila_sim reads "
-                               f"{SCHEMA_VERSION}: delete the futures folder and run `bila-sim futures` again")
+    format = FUTURES_FORMAT
+
+    def unreadable(self, error: Exception) -> DatasetError:
+        return DatasetError(f"{self.path}: not a readable futures file ({error}); delete it and run "
+                            "`bila-sim futures` again to remake it")
+
+    def foreign(self) -> DatasetError:
+        return DatasetError(f"{self.path}: not a bila futures file; delete it and run `bila-sim futures`")
+
+    def outdated(self, version: int) -> DatasetError:
+        return DatasetError(f"{self.path} was written with schema version {version}; this bila_sim reads "
+                            f"{SCHEMA_VERSION}: delete the futures folder and run `bila-sim futures` again")
 
     def __enter__(self) -> FuturesReader:
         return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        self.file.close()
-
-    def __len__(self) -> int:
-        return int(self.file["index"].shape[0])
-
-    @property
-    def attrs(self) -> dict:
-        return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in self.file.attrs.items()}
 
     def stored(self) -> list[tuple[dict[str, object], dict[str, dict[str, list]]]]:
         """Every episode's scalars and table rows as stored (what `encode_futures` gave)."""

@@ -37,7 +37,7 @@ from bila_sim.data.schema import (
     depth_from_mm,
     encode_str_list,
 )
-from bila_sim.data.tables import episode_rows, rows_of, write_table
+from bila_sim.data.tables import TableFile, episode_rows, rows_of, write_table
 from bila_sim.episode.futures import Futures
 from bila_sim.errors import DatasetError
 from bila_sim.facts import ContactEvent, Outcome, Thing
@@ -276,43 +276,27 @@ def decode_rows(name: str, tables: dict[str, dict[str, list]]) -> Any:
     return _TABLE_DECODERS[name](tables[name])
 
 
-class ShardReader:
+class ShardReader(TableFile):
     """Read access to one shard; episodes are addressed by their row in the shard.
 
     Use as a context manager, or call `close`. Opening a file that is not a
     complete shard of this schema raises `DatasetError` naming the file.
     """
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        try:
-            self.file = h5py.File(self.path, "r")
-        except (OSError, ValueError) as error:
-            raise DatasetError(f"{self.path.name}: not a readable HDF5 shard ({error}); it is truncated "
-                               "or damaged: delete it and run `bila-sim generate` again to rebuild it") from None
-        if self.file.attrs.get("format") != FORMAT:
-            self.close()
-            raise DatasetError(f"{self.path.name}: not a bila episode shard")
-        version = int(self.file.attrs.get("schema_version", -1))
-        if version != SCHEMA_VERSION:
-            self.close()
-            raise version_error(self.path, version)
+    format = FORMAT
+
+    def unreadable(self, error: Exception) -> DatasetError:
+        return DatasetError(f"{self.path.name}: not a readable HDF5 shard ({error}); it is truncated "
+                            "or damaged: delete it and run `bila-sim generate` again to rebuild it")
+
+    def foreign(self) -> DatasetError:
+        return DatasetError(f"{self.path.name}: not a bila episode shard")
+
+    def outdated(self, version: int) -> DatasetError:
+        return version_error(self.path, version)
 
     def __enter__(self) -> ShardReader:
         return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self) -> None:
-        self.file.close()
-
-    def __len__(self) -> int:
-        return int(self.file["index"].shape[0])
-
-    @property
-    def attrs(self) -> dict:
-        return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in self.file.attrs.items()}
 
     def column(self, name: str) -> np.ndarray:
         """A whole per-episode column (scalars, strings decoded, or fixed arrays)."""

@@ -9,10 +9,13 @@ stored the way h5py holds them.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import h5py
 import numpy as np
 
-from bila_sim.data.schema import decode_str_list, encode_str_list
+from bila_sim.data.schema import SCHEMA_VERSION, decode_str_list, encode_str_list
+from bila_sim.errors import DatasetError
 
 _STR = h5py.string_dtype("utf-8")
 _VLEN16 = h5py.vlen_dtype(np.int16)
@@ -62,3 +65,52 @@ def rows_of(group: h5py.Group, columns: dict, row: int) -> dict[str, list]:
     """The rows of the table in ``group`` that belong to the episode at ``row``."""
     lo, hi = (int(x) for x in group["offset"][row:row + 2])
     return {name: decode_column(group[name][lo:hi], spec) for name, spec in columns.items()}
+
+
+class TableFile:
+    """One HDF5 file of per-episode rows (a shard, a futures file), open for reading: a context manager.
+
+    Opening checks its ``format`` attribute and schema version; each kind of file says in its own
+    words what to do about a damaged, foreign or outdated one (`unreadable`, `foreign`, `outdated`)."""
+
+    format = ""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self.file = h5py.File(self.path, "r")
+        except (OSError, ValueError) as error:
+            raise self.unreadable(error) from None
+        if self.file.attrs.get("format") != self.format:
+            self.close()
+            raise self.foreign()
+        version = int(self.file.attrs.get("schema_version", -1))
+        if version != SCHEMA_VERSION:
+            self.close()
+            raise self.outdated(version)
+
+    def unreadable(self, error: Exception) -> DatasetError:
+        return DatasetError(f"{self.path}: not a readable HDF5 file ({error})")
+
+    def foreign(self) -> DatasetError:
+        return DatasetError(f"{self.path}: not a file of format {self.format!r}")
+
+    def outdated(self, version: int) -> DatasetError:
+        return DatasetError(f"{self.path} was written with schema version {version}; this bila_sim reads "
+                            f"{SCHEMA_VERSION}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __len__(self) -> int:
+        return int(self.file["index"].shape[0])
+
+    @property
+    def attrs(self) -> dict:
+        return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in self.file.attrs.items()}
