@@ -95,9 +95,11 @@ def _table(args: argparse.Namespace) -> None:
 def _base_rates(args: argparse.Namespace) -> None:
     from bila_model.experiments.base_rates import base_rates, write_base_rates
 
-    path = write_base_rates(base_rates(args.data, args.pipeline, args.split), args.out)
+    result = base_rates(args.data, args.pipeline, args.split, cam_run=args.cam)
+    path = write_base_rates(result, args.out)
     print(path.read_text(encoding="utf-8"))
-    print(f"wrote {path} and its .json")
+    print(f"wrote {path}, its .json and -reliability.png: {result['episodes']} episodes, "
+          f"{result['futures']['episodes']} with rollouts, hard split {result['hard']['size']}")
 
 
 def _cam_report(args: argparse.Namespace) -> None:
@@ -185,12 +187,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train and test the unseen-room, unseen-objects and caption_mixed (collision) rows on the "
                    "first N seeds (0: leave them and their runs out; each seed of them trains two more CAMs)")
     p.set_defaults(func=_table)
-    p = sub.add_parser("base-rates", help="score captions that learn nothing (oracle, templates, a geometric rule)")
+    p = sub.add_parser("base-rates", help="score predictors that learn nothing (oracle, templates, the overlap, "
+                       "swept-volume and placement-mode rules, the ceiling), on the split and its hard split")
     p.add_argument("--data", required=True, help="dataset folder")
     p.add_argument("--pipeline", default="caption", help="which splits: caption (collisions only), caption_mixed "
                    "(with safe episodes), unseen_room or unseen_objects")
     p.add_argument("--split", default="test", choices=("val", "test"))
-    p.add_argument("--out", default="results", help="folder for base-rates-PIPELINE-SPLIT.md/json")
+    p.add_argument("--out", default="results", help="folder for base-rates-PIPELINE-SPLIT.md/json/-reliability.png")
+    p.add_argument("--cam", help="a supervised CAM run: its type head names the perceived overlap rule's obstacles "
+                   "(default: an image classifier trained here on the pipeline's training crops)")
     p.set_defaults(func=_base_rates)
     p = sub.add_parser("cam-report", help="CAM runs' collision and localisation metrics beside rules learning nothing")
     p.add_argument("--data", required=True, help="dataset folder")

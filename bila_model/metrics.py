@@ -46,7 +46,8 @@ obstacle costs precision, a constant consequence is wrong of most objects, and
 ``collision`` is reported on splits with safe episodes. The statements are read
 with the language's parser (`bila_sim.language.parse`), exact on any sentence
 the grammar could have written (``parsed`` says how many were), so they read the
-captions' language, not a paraphrase of it.
+captions' language, not a paraphrase of it. `stated_facts` is that reading, which the
+scores against an episode's noisy rollouts (`bila_model.chance`) share.
 """
 
 from __future__ import annotations
@@ -308,21 +309,43 @@ class GroundTruth:
         return {self.names[i] for o in outcomes for i in (o.subject, o.object) if i >= FIRST_OBSTACLE_ID}
 
 
-def _counts(said: set, truth: tuple[set, set]) -> np.ndarray:
+def grounded_counts(said: set | frozenset, truth: tuple[set, set]) -> np.ndarray:
     """(said and true, said, required and said, required) of one item: precision's and recall's
-    numerators and denominators."""
+    numerators and denominators, ``truth`` being (what happened, what every reference states)."""
     happened, must = truth
     return np.array([len(said & happened), len(said), len(said & must), len(must)], np.int64)
 
 
-def _f1(counts: np.ndarray) -> float | None:
-    """F1 of pooled `_counts`: precision against what happened, recall of what must be said; 1 when
-    there was nothing to say and nothing was said; ``None`` for no items."""
-    right, said, found, must = (int(c) for c in counts)
+def pooled_f1(counts: np.ndarray) -> float:
+    """F1 of `grounded_counts` (one item's, or summed over items; expected counts may be fractions):
+    precision against what happened, recall of what must be said; 1 when there was nothing to say
+    and nothing was said."""
+    right, said, found, must = (float(c) for c in counts)
     if said == 0 and must == 0:
         return 1.0
     precision, recall = right / said if said else 0.0, found / must if must else 1.0
     return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+
+
+@dataclass(frozen=True)
+class StatedFacts:
+    """What a caption states, as the grounded scores read it (`stated_facts`): the obstacles it says
+    take part in an outcome and the (catalogue name, major state) pairs it states, by catalogue name,
+    and whether it states a contact."""
+
+    obstacles: frozenset[str]
+    consequences: frozenset[tuple[str, str]]
+    contact: bool
+
+
+def stated_facts(text: str, lang: str, not_obstacles: set[str]) -> StatedFacts:
+    """The one reading of a caption that the grounded scores (`grounded_scores`) and the scores over
+    rollouts (`bila_model.chance`) share: `involved_objects` less ``not_obstacles`` (the episode's
+    destination, hand, forearm and target, `GroundTruth.not_obstacles`), `stated_consequences` of
+    tips over / falls off / rolls, and whether `predicted_kinds` holds a contact (hit or lands on)."""
+    return StatedFacts(frozenset(involved_objects(text, lang) - not_obstacles),
+                       frozenset(c for c in stated_consequences(text, lang) if c[1] in MAJOR_STATES),
+                       bool(predicted_kinds(text, lang) & COLLISION_KINDS))
 
 
 ORDERED_KINDS = ("hit", "lands_on", *MAJOR_STATES)
@@ -377,26 +400,24 @@ def grounded_scores(predictions: dict[str, str], episodes: dict[str, GroundTruth
               "order": np.zeros(2, np.int64)}
     for key, text in predictions.items():
         truth = episodes[key]
-        said = {"obstacle": involved_objects(text, lang) - truth.not_obstacles(),
-                "consequence": {c for c in stated_consequences(text, lang) if c[1] in MAJOR_STATES}}
-        for name, true in (("obstacle", truth.touched_obstacles()), ("consequence", truth.consequences())):
-            counts = _counts(said[name], true)
+        facts = stated_facts(text, lang, truth.not_obstacles())
+        for name, said, true in (("obstacle", facts.obstacles, truth.touched_obstacles()),
+                                 ("consequence", facts.consequences, truth.consequences())):
+            counts = grounded_counts(said, true)
             pooled[name] += counts
-            per_item[f"{name}_f1"][key] = _f1(counts)
+            per_item[f"{name}_f1"][key] = pooled_f1(counts)
         concordant, comparable = _order_pairs(text, lang, truth)
         pooled["order"] += (concordant, comparable)
         if comparable:
             per_item["order"][key] = concordant / comparable
-        said_contact = bool(predicted_kinds(text, lang) & COLLISION_KINDS)
-        per_item["collision"][key] = float(said_contact == truth.collision)
+        per_item["collision"][key] = float(facts.contact == truth.collision)
         per_item["parsed"][key] = float(parses(text, lang))
     corpus: dict[str, float | None] = {}
     for name in ("obstacle", "consequence"):
         right, said_n, found, must = (int(v) for v in pooled[name])
         corpus[f"{name}_p"] = 100 * right / said_n if said_n else None
         corpus[f"{name}_r"] = 100 * found / must if must else None
-        f1 = _f1(pooled[name]) if predictions else None
-        corpus[f"{name}_f1"] = None if f1 is None else 100 * f1
+        corpus[f"{name}_f1"] = 100 * pooled_f1(pooled[name]) if predictions else None
     concordant, comparable = (int(v) for v in pooled["order"])
     corpus["order"] = 100 * concordant / comparable if comparable else None
     for name in ("collision", "parsed"):

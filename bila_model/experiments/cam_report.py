@@ -15,6 +15,10 @@ episodes with the same definitions:
   on any of its visible pixels (the cue ``placement_on_pixels`` > 0), and a collision when
   that holds for some obstacle (scored by the largest overlap, for the AUROC).
 
+Under ``chance`` (`bila_model.experiments.cam_chance`), the runs' and the rules' probabilities are
+also scored against the episodes' noisy rollouts (Brier score, log-loss, ECE) beside the ceiling, with
+the collision accuracy on the part's hard split.
+
 ``bila-model cam-report`` writes ``cam-report-SPLIT-PART.md`` and ``.json``.
 """
 
@@ -27,6 +31,7 @@ import numpy as np
 import torch
 
 from bila_model.evaluate import auroc, cam_metrics, f1_score, map_density
+from bila_model.experiments.cam_chance import cam_chance, cam_chance_lines
 from bila_model.inputs import EpisodeArrays, cam_targets, load_arrays, obstacle_inputs, pooled_placement
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir
@@ -92,11 +97,13 @@ def cam_report(data_dir: str | Path, cam_runs: list[str | Path], part: str = "te
     indices = _indices(data_dir, split, part)
     arrays = load_arrays(data_dir, indices, progress=progress)
     rows = arrays.rows(indices)
-    runs = {f"{Path(run).name} ({config['cam']['mode']})": cam_metrics(model, arrays, rows, 64)
-            for run, (model, config) in zip(cam_runs, cams, strict=True)}
+    names = {f"{Path(run).name} ({config['cam']['mode']})": model for run, (model, config) in zip(cam_runs, cams,
+                                                                                                      strict=True)}
+    runs = {name: cam_metrics(model, arrays, rows, 64) for name, model in names.items()}
     return {"data": str(Path(data_dir).resolve()), "split": split, "part": part, "episodes": len(indices),
             "collisions": int(arrays.collision[rows].sum()), "runs": runs,
-            "base_rates": _base_rates(data_dir, arrays, indices)}
+            "base_rates": _base_rates(data_dir, arrays, indices),
+            "chance": cam_chance(data_dir, arrays, indices, names)}
 
 
 def _cell(value: float | None, key: str) -> str:
@@ -116,7 +123,7 @@ def cam_report_markdown(report: dict) -> str:
              "| row | " + " | ".join(c.replace("_", " ") for c in COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
     for name, metrics in [*report["runs"].items(), *((f"base rate: {k}", v) for k, v in report["base_rates"].items())]:
         lines.append(f"| {name} | " + " | ".join(_cell(metrics.get(c), c) for c in COLUMNS) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join([*lines, *cam_chance_lines(report["chance"])]) + "\n"
 
 
 def write_cam_report(report: dict, out_dir: str | Path) -> Path:

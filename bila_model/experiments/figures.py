@@ -11,6 +11,11 @@ baselines most, and where it loses most) and writes an index.
 Every figure has the same size (`FIGSIZE` at `DPI`): the text's font shrinks
 when there are many lines rather than the figure growing, so figures line up
 in a paper or a slide.
+
+`reliability_figure` draws the reliability diagrams of probability forecasts
+(`bila_model.chance.reliability`): for each kind of fact, each row's observed
+frequency against its mean forecast per bin, beside the diagonal of a calibrated
+forecast.
 """
 
 from __future__ import annotations
@@ -176,6 +181,38 @@ def qualitative_figure(data_dir: str | Path, episode: int, cam_run: str | Path, 
     fig = Figure(figsize=FIGSIZE, dpi=DPI)  # no pyplot: no global backend, nothing to close
     _draw_images(fig, episode, stored, panels)
     _draw_text(fig, size, lines, len(sentences))
+    fig.savefig(out_png, format="png", dpi=DPI, metadata={"Software": None})
+    return out_png
+
+
+# ---- reliability diagrams ------------------------------------------------------------------
+
+
+def reliability_figure(curves: Mapping[str, Mapping[str, Mapping]], out_png: str | Path, title: str) -> Path:
+    """One panel per kind of fact (collision, touched, consequence): for each row of ``curves`` (row -> kind ->
+    `bila_model.chance.Reliability.to_dict`), the observed frequency against the mean forecast of each of its
+    non-empty bins (a marker's area grows with the bin's weight) and its ECE in the legend; the diagonal is a
+    calibrated forecast. Rows without a kind are left out of its panel; a kind no row forecasts has no panel."""
+    kinds = [k for k in ("collision", "touched", "consequence") if any(k in c for c in curves.values())]
+    if not kinds:
+        raise ConfigError("no row forecasts anything: there is no reliability diagram to draw")
+    fig = Figure(figsize=(4.2 * len(kinds), 4.6), dpi=DPI)
+    fig.suptitle(title, fontsize=10)
+    for n, kind in enumerate(kinds):
+        ax = fig.add_subplot(1, len(kinds), n + 1)
+        ax.plot([0, 1], [0, 1], color="0.6", lw=0.8, ls="--")
+        for row, by_kind in curves.items():
+            if kind not in by_kind:
+                continue
+            bins = by_kind[kind]["bins"]
+            total = sum(b["weight"] for b in bins)
+            ax.plot([b["predicted"] for b in bins], [b["observed"] for b in bins], marker="o", lw=1.0, ms=3,
+                    label=f"{row} (ECE {by_kind[kind]['ece']:.3f})")
+            ax.scatter([b["predicted"] for b in bins], [b["observed"] for b in bins],
+                       s=[4 + 200 * b["weight"] / total for b in bins], alpha=0.25)
+        ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="forecast probability", ylabel="observed frequency", title=kind)
+        ax.legend(fontsize=6, loc="upper left")
+    out_png = Path(out_png)
     fig.savefig(out_png, format="png", dpi=DPI, metadata={"Software": None})
     return out_png
 

@@ -32,8 +32,16 @@ def test_the_report_puts_each_run_beside_the_base_rates(tiny_data, tiny_cam, tmp
     assert report["split"] == "cam" and report["episodes"] == len(DatasetDir(tiny_data).splits()["cam"]["val"])
     (name, metrics), = report["runs"].items()
     assert "(supervised)" in name and {"accuracy", "auroc", "density", "touch_f1"} <= set(metrics)
+    chance = report["chance"]
+    assert 0 < chance["episodes"] <= report["episodes"]
+    assert set(chance["base_rates"]) == {"mode_prior", "overlap", "swept", "ceiling"}
+    for row, scores in [(name, chance["runs"][name]), *chance["base_rates"].items()]:
+        assert 0 <= scores["collision_brier"] <= 1
+        assert (scores["touched_brier"] is None) == (row == "mode_prior")  # the mode says nothing of which
+    assert set(chance["hard"]["episodes"]) <= set(DatasetDir(tiny_data).splits()["cam"]["val"])
     page = cam_report_markdown(report)
     assert "| base rate: placement mode |" in page and f"| {name} |" in page
+    assert "| base rate: ceiling |" in page and "Against the noisy rollouts" in page
     with pytest.raises(ConfigError, match="has no split cam/tests"):
         cam_report(tiny_data, [tiny_cam], "tests", progress=False)
     done = subprocess.run([sys.executable, "-m", "bila_model.cli", "cam-report", "--data", str(tiny_data),
