@@ -110,13 +110,13 @@ def write_card(data_dir: Path, out: Path, base_rates: Path | None = None) -> Non
     if not out.parent.is_dir():
         raise BilaError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
     facts = load_facts(data_dir)
-    scores = read_base_rates(Path(base_rates), data_dir) if base_rates is not None else None
+    rates = read_base_rates(Path(base_rates), data_dir) if base_rates is not None else None
     tokenizers = {"en": english_tokenizer(), "ja": japanese_tokenizer()}
-    baselines = caption_baselines(facts, scores)
+    baselines = caption_baselines(facts, caption_scores(rates) if rates is not None else None)
     files = Path(str(out.with_suffix("")) + "_files")
     pictures = write_pictures(data_dir, pick_examples(facts.episodes), files)
     links = [f"{files.name}/{p.name}" for p in pictures]
-    text = render_card(facts, links, tokenizers, baselines)
+    text = render_card(facts, links, tokenizers, baselines, rates)
     out.write_text(text, encoding="utf-8")
 
 
@@ -148,9 +148,9 @@ def _base_rates_command(data_dir: Path) -> str:
     return f"bila-model base-rates --data {data_dir} --pipeline {pipeline} --split {split} --out DIR"
 
 
-def read_base_rates(path: Path, data_dir: Path) -> dict[str, dict[str, dict[str, float]]]:
-    """The scores (language -> row -> metric -> x100) of the base-rates file ``path``, refused unless it
-    scores caption/test of the dataset in ``data_dir`` (its ``dataset_sha256`` is
+def read_base_rates(path: Path, data_dir: Path) -> dict:
+    """The base-rates file ``path`` (what ``bila-model base-rates`` wrote), refused unless it scores
+    caption/test of the dataset in ``data_dir`` (its ``dataset_sha256`` is
     `bila_sim.data.DatasetDir.content_sha256` of that dataset)."""
     again = f"re-run `{_base_rates_command(data_dir)}` and give its base-rates-caption-test.json"
     try:
@@ -167,15 +167,28 @@ def read_base_rates(path: Path, data_dir: Path) -> dict[str, dict[str, dict[str,
     if result["dataset_sha256"] != DatasetDir(data_dir).content_sha256():
         raise BilaError(f"--base-rates {path} scores another dataset than {data_dir} (its dataset_sha256 differs); "
                         f"{again}")
+    if not all(isinstance(result.get(key), dict) for key in ("rows", "futures", "hard")):
+        raise BilaError(f"--base-rates {path} has no foresight rows (rows, futures, hard: an older bila-model wrote "
+                        f"it); {again}")
     if (result.get("pipeline"), result.get("split")) != BASE_RATES_SPLIT:
         raise BilaError(f"--base-rates {path} scores {result.get('pipeline')}/{result.get('split')}, the card shows "
                         f"{'/'.join(BASE_RATES_SPLIT)}; {again}")
+    caption_scores(result, f"--base-rates {path}", again)  # scores of the wrong shape are refused now
+    return result
+
+
+def caption_scores(rates: dict, what: str = "the base-rates file", again: str = "re-run `bila-model base-rates`"
+                   ) -> dict[str, dict[str, dict[str, float]]]:
+    """Language -> caption row -> metric -> score (x100) of a base-rates file (`read_base_rates`); the rows
+    that write no caption (a forecast, the ceiling) have no n-gram scores and are left out."""
+    def kept(metrics: dict) -> dict[str, float]:
+        return {m: float(v) for m, v in metrics.items() if m in BASE_RATE_METRICS and v is not None}
+
     try:
-        return {lang: {row: {m: float(v) for m, v in metrics.items() if m in BASE_RATE_METRICS and v is not None}
-                       for row, metrics in rows.items()} for lang, rows in result["scores"].items()}
+        return {lang: {row: kept(metrics) for row, metrics in rows.items() if kept(metrics)}
+                for lang, rows in rates["scores"].items()}
     except (AttributeError, TypeError, ValueError):
-        raise BilaError(f"--base-rates {path}: its scores are not language -> row -> metric -> number; "
-                        f"{again}") from None
+        raise BilaError(f"{what}: its scores are not language -> row -> metric -> number; {again}") from None
 
 
 def caption_baselines(facts: DatasetFacts, scores: dict[str, dict[str, dict[str, float]]] | None = None
@@ -196,10 +209,10 @@ def caption_baselines(facts: DatasetFacts, scores: dict[str, dict[str, dict[str,
 
 
 def render_card(facts: DatasetFacts, pictures: Sequence[str], tokenizers: dict[str, Tokenizer],
-                baselines: Baselines) -> str:
-    """The whole card as Markdown text."""
+                baselines: Baselines, rates: dict | None = None) -> str:
+    """The whole card as Markdown text (``rates``: the base-rates file, `read_base_rates`)."""
     sections = [_title(facts), _purpose(), _generation(facts), _sizes(facts), _distributions(facts),
-                _outcomes(facts), futures_section(facts, _table), _language(facts, tokenizers),
+                _outcomes(facts), futures_section(facts, _table, rates), _language(facts, tokenizers),
                 _baselines(baselines), _examples(facts), _random_captions(facts), _pictures(pictures),
                 _limitations(facts), _license(), _checksum(facts)]
     return "\n".join(line for section in sections for line in [*section, ""]).rstrip("\n") + "\n"

@@ -52,9 +52,42 @@ def _histogram(episodes: Sequence[EpisodeSummary]) -> list[tuple[str, int]]:
     return [("0", int(np.sum(p == 0.0))), *zip(names, counts.tolist(), strict=True), ("1", int(np.sum(p == 1.0)))]
 
 
-def futures_section(facts: DatasetFacts, table: Callable[[Sequence[str], list], list[str]]) -> list[str]:
+FORESIGHT = (("collision_brier", "collision Brier", 3), ("touched_brier", "touched Brier", 3),
+             ("consequence_brier", "consequence Brier", 3), ("expected_obstacle_f1", "E obstacle F1", 1),
+             ("expected_consequence_f1", "E consequence F1", 1))
+"""The scores of a base-rates file the foresight table shows: key, column, decimals (docs/scores.md)."""
+
+
+def _foresight(rates: dict, scores: dict, table: Callable[[Sequence[str], list], list[str]]) -> list[str]:
+    """Each row of a base-rates file (English) with what it reads and its scores against the rollouts."""
+    rows = []
+    for name, row in rates["rows"].items():
+        values = scores["en"].get(name, {})
+        rows.append([name, row["inputs"], *(f"{values[key]:.{digits}f}" if values.get(key) is not None else "n/a"
+                                            for key, _, digits in FORESIGHT)])
+    return table(("row", "reads", *(column for _, column, _ in FORESIGHT)), rows)
+
+
+def _knowable(rates: dict, table: Callable[[Sequence[str], list], list[str]]) -> list[str]:
+    """The ceiling beside every base rate on caption/test and on its hard split (from the base-rates file)."""
+    hard, futures = rates["hard"], rates["futures"]
+    reasons = ", ".join(f"{why} {n}" for why, n in hard["reasons"].items())
+    return ["", f"What is knowable on `caption/test` (`bila-model base-rates`, [docs/scores.md](../docs/scores.md)): "
+            f"{futures['episodes']} of its episodes have noisy rollouts ({futures['rollouts']} in all), "
+            f"{futures['stable']} of them stable. Every score is an expectation over the rollouts (Brier: lower is "
+            "better; E ... F1: the expected F1 of the row's caption, %); *ceiling* predicts each rollout from the "
+            "others (leave one out):", "", *_foresight(rates, rates["scores"], table), "",
+            f"The hard split: the {hard['size']} test episodes ({hard['collisions']} colliding) where the placement "
+            f"mode, the overlap rule or the swept-volume rule gets the nominal outcome wrong, or 0.2 <= "
+            f"p(collision) <= 0.8 (by reason: {reasons}). On it alone:", "",
+            *_foresight(rates, hard["scores"], table)]
+
+
+def futures_section(facts: DatasetFacts, table: Callable[[Sequence[str], list], list[str]],
+                    rates: dict | None = None) -> list[str]:
     """The card's ``## Futures`` section (``table`` is the card's Markdown table writer): the validation and
-    test parts (training episodes get no rollouts by default)."""
+    test parts (training episodes get no rollouts by default), and with ``rates`` (the base-rates file of
+    caption/test) the ceiling, the base rates against the rollouts and the hard split."""
     options = facts.manifest["config"].get("futures", {})
     lines = ["## Futures", "",
              f"Each episode's plan executed again under the execution noise (`bila-sim futures`, "
@@ -80,4 +113,4 @@ def futures_section(facts: DatasetFacts, table: Callable[[Sequence[str], list], 
     test = [by_index[k] for k in facts.splits["cam"]["test"]]
     lines += ["", "p(collision) over the noisy rollouts of `cam/test`'s episodes:", "",
               *table(("p(collision)", "episodes"), _histogram(test))]
-    return lines
+    return lines + (_knowable(rates, table) if rates is not None else [])

@@ -235,8 +235,17 @@ def _base_rates(data_dir: Path, out: Path, **changes) -> Path:
     scores = {lang: {row: {"CIDEr-D": 261.96 - 40.04 * i - (lang == "ja"), "BLEU-4": 63.12 - i, "METEOR": 44.45,
                            "ROUGE-L": 76.75, "grounded_obstacle_f1": 100.0} for i, row in enumerate(ROWS)}
               for lang in ("en", "ja")}
+    chance = {"collision_brier": 0.0125, "touched_brier": 0.02, "consequence_brier": 0.0625,
+              "expected_obstacle_f1": 97.25, "expected_consequence_f1": 71.5}
+    for lang in scores:
+        scores[lang]["ceiling"] = {**dict.fromkeys(("CIDEr-D", "BLEU-4", "METEOR", "ROUGE-L")), **chance}
+    rows = {**{row: {"inputs": f"what {row} reads", "caption": True} for row in ROWS},
+            "ceiling": {"inputs": "the other noisy rollouts of the episode (leave one out)", "caption": False}}
+    hard = {"size": 3, "collisions": 3, "reasons": {"mode_prior": 0, "overlap": 2, "swept": 1, "uncertain": 0},
+            "scores": {lang: {"ceiling": {**chance, "collision_brier": 0.25}} for lang in scores}}
     result = {"data": str(data_dir), "pipeline": "caption", "split": "test", "dataset_sha256":
-              DatasetDir(data_dir).content_sha256(), "scores": scores, **changes}
+              DatasetDir(data_dir).content_sha256(), "scores": scores, "rows": rows, "hard": hard,
+              "futures": {"episodes": 5, "rollouts": 40, "stable": 2}, **changes}
     out.write_text(json.dumps({k: v for k, v in result.items() if v is not None}), encoding="utf-8")
     return out
 
@@ -267,8 +276,19 @@ def test_the_card_shows_the_scores_of_bila_model_base_rates(data_dir: Path, card
     assert rows["ja", "blind"][0] == f"{261.96 - 40.04 * 4 - 1:.1f}"
     assert rows["en", "blind"][-1] == f"{(261.96 - 160.16) / 261.96:.1%}"
     assert "No scores" not in text
-    plain = card.read_text(encoding="utf-8")  # only the baselines section differs from the card without scores
-    cut = lambda t: t[:t.index("## Caption baselines")] + t[t.index("## Example captions"):]  # noqa: E731
+    foresight = _table_after(text, "| row | reads")
+    assert foresight[-1] == ["ceiling", "the other noisy rollouts of the episode (leave one out)", "0.013", "0.020",
+                             "0.062", "97.2", "71.5"]  # the file's numbers (.3f, .1f); a caption-less row: no n-grams
+    assert foresight[0][:3] == ["oracle", "what oracle reads", "n/a"]
+    assert "The hard split: the 3 test episodes (3 colliding)" in text and "overlap 2, swept 1" in text
+    assert _table_after(text[text.index("The hard split"):], "| row | reads")[-1][2] == "0.250"
+    plain = card.read_text(encoding="utf-8")  # only the baselines and what is knowable differ without scores
+    def cut(t: str) -> str:
+        knowable = t.find("\n\nWhat is knowable")
+        head = t[:knowable] + "\n\n" if knowable >= 0 else t[:t.index("## Language")]
+        return (head + t[t.index("## Language"):t.index("## Caption baselines")]
+                + t[t.index("## Example captions"):])
+
     assert cut(text).replace("scored_files", "tiny_files") == cut(plain)
 
 
@@ -277,6 +297,7 @@ def test_the_card_shows_the_scores_of_bila_model_base_rates(data_dir: Path, card
     ({"dataset_sha256": None}, "no dataset_sha256"),
     ({"split": "val"}, "scores caption/val"),
     ({"scores": {"en": {"oracle": {"CIDEr-D": "many"}}}}, "not language -> row -> metric -> number"),
+    ({"hard": None}, "no foresight rows"),
 ])
 def test_a_base_rates_file_of_another_dataset_is_refused(data_dir: Path, tmp_path: Path, changes, message):
     rates = _base_rates(data_dir, tmp_path / "rates.json", **changes)
