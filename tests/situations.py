@@ -73,3 +73,29 @@ def random_episode(rng: np.random.Generator) -> tuple[list[Outcome], dict[int, s
             cause = target_cause if body == TARGET_ID else first_touch[body]
             outcomes.append(Outcome(kind, body, 1 if kind == "falls_off" else -1, 50, cause))
     return outcomes, names
+
+
+PROBABILITIES = (0.1, 0.29, 0.3, 0.45, 0.59, 0.6, 0.75, 0.89, 0.9, 1.0)
+"""Probabilities on both sides of every band's limit (`bila_sim.language.bands`)."""
+
+
+def random_likelihood(outcomes: list[Outcome], rng: np.random.Generator,
+                      ids: list[int] | None = None) -> dict[tuple[str, int, int], float]:
+    """A likelihood (as `bila_sim.episode.futures.Futures.probabilities` keys it) for an episode's
+    outcomes: each outcome's key a probability from `PROBABILITIES`, p(collision) at least that of
+    any touch, and maybe a consequence of one of ``ids`` that the outcomes lack."""
+    likelihood: dict[tuple[str, int, int], float] = {}
+    for o in outcomes:
+        if o.kind in ("hit", "knocks"):
+            key = ("touched", o.object, -1)
+        elif o.kind == "lands_on":
+            key = ("lands_on", o.subject, o.object)
+        else:
+            key = (o.kind, o.subject, -1)
+        likelihood[key] = float(rng.choice(PROBABILITIES))
+    touched = [p for (kind, _, _), p in likelihood.items() if kind in ("touched", "lands_on")]
+    likelihood[("collision", -1, -1)] = max([*touched, float(rng.choice(PROBABILITIES))])
+    if ids and rng.random() < 0.5:
+        kind = str(rng.choice(["tips_over", "falls_off", "rolls", "pushed"]))
+        likelihood.setdefault((kind, int(rng.choice(ids)), -1), float(rng.choice(PROBABILITIES)))
+    return likelihood

@@ -87,12 +87,12 @@ class Judged:
     measured: str
 
 
-def _worst(*parts: Judged) -> Judged:
+def worst(*parts: Judged) -> Judged:
     """A conjunction: the lowest verdict (the first of equals, so the relation's measure is kept)."""
     return min(parts, key=lambda j: j.verdict)
 
 
-def _best(choices: Iterable[Judged], none: str) -> Judged:
+def best(choices: Iterable[Judged], none: str) -> Judged:
     """A choice among denotations: the highest verdict; false, saying ``none``, without a choice."""
     return max(choices, key=lambda j: j.verdict, default=Judged(FALSE, none))
 
@@ -294,16 +294,16 @@ class Episode:
         rel, _, arg = code.partition(":")
         if rel == "between" and arg:
             a, _, b = arg.partition("+")
-            return _best((_worst(self.between(i, j, k), dj, dk) for j, dj in self.denote(a).items()
+            return best((worst(self.between(i, j, k), dj, dk) for j, dj in self.denote(a).items()
                           for k, dk in self.denote(b).items() if len({i, j, k}) == 3), f"no {a} and {b} to be between")
         if arg:
-            return _best((_worst(self.relation(rel, i, j), d) for j, d in self.denote(arg).items() if j != i),
+            return best((worst(self.relation(rel, i, j), d) for j, d in self.denote(arg).items() if j != i),
                          f"{arg} names nothing else in the scene")
         if code in _EXTREME:
             others = [j for j in same if j != i]
             if not others:
                 return Judged(DOUBTFUL, "no other of its type to compare with")
-            return _worst(*(self.relation(_EXTREME[code], i, j) for j in others))
+            return worst(*(self.relation(_EXTREME[code], i, j) for j in others))
         if code == "edge":
             return self.edge(i)
         if code in ("upper", "lower"):
@@ -314,7 +314,7 @@ class Episode:
 
     def denoted(self, token: str) -> Judged:
         """A locator fact: as true as the best of the instances its token may mean."""
-        return _best(self.denote(token).values(), f"{token.partition('@')[0]} names nothing in the scene")
+        return best(self.denote(token).values(), f"{token.partition('@')[0]} names nothing in the scene")
 
     def relation(self, rel: str, i: int, j: int) -> Judged:
         """How true ``i rel j`` is: left / right across the image, behind / in front by camera depth."""
@@ -355,7 +355,7 @@ class Episode:
         (ax, ay), (nx, ny) = cb - ca, ci - ca
         along, off = float(ax * nx + ay * ny) / length, abs(float(ax * ny - ay * nx)) / length
         inside = min(along - BETWEEN_SPAN[0] * length, BETWEEN_SPAN[1] * length - along)
-        return _worst(_sided(inside, BETWEEN_SLACK, f"at {along / length:.2f} of the way"),
+        return worst(_sided(inside, BETWEEN_SLACK, f"at {along / length:.2f} of the way"),
                       _sided(BETWEEN_LINE - off, BETWEEN_SLACK, f"{off:.3f} m off the line"))
 
     def edge(self, i: int) -> Judged:
@@ -384,12 +384,12 @@ class Episode:
         if kind not in OUTCOME_KINDS or len(args) != (1 if kind in STATES else 2):
             return []
         subjects, objects = self.denote(args[0]), self.denote(args[1]) if kind not in STATES else {}
-        return [(o, _worst(subjects[o.subject], objects.get(o.object, subjects[o.subject])))
+        return [(o, worst(subjects[o.subject], objects.get(o.object, subjects[o.subject])))
                 for o in self.record.outcomes
                 if o.kind == kind and o.subject in subjects and (kind in STATES or o.object in objects)]
 
     def happened(self, fact: str) -> Judged:
-        return _best((Judged(d.verdict, f"outcome at step {o.step}" if d.verdict == TRUE else d.measured)
+        return best((Judged(d.verdict, f"outcome at step {o.step}" if d.verdict == TRUE else d.measured)
                       for o, d in self.matches(fact)), "no such outcome is stored")
 
     def ordered(self, word: str, p: str, q: str) -> Judged:
@@ -397,7 +397,7 @@ class Episode:
         def later(a: Outcome, b: Outcome) -> Judged:
             return _sided(b.step - a.step, 0.5, f"P at step {a.step}, Q at step {b.step}")
         judge = later if word == "then" else self.caused
-        return _best((_worst(judge(a, b), da, db) for a, da in self.matches(p) for b, db in self.matches(q)),
+        return best((worst(judge(a, b), da, db) for a, da in self.matches(p) for b, db in self.matches(q)),
                      f"no stored outcomes {p} and {q}")
 
     def caused(self, p: Outcome, q: Outcome) -> Judged:
@@ -423,7 +423,7 @@ class Episode:
     def catalogue(self, attribute: str, token: str, value: str) -> Judged:
         """Colour or material as the catalogue has it (nothing in the record measures them)."""
         said = getattr(get_object(token.partition("@")[0]), attribute)
-        return _best((_worst(Judged(TRUE if said == value else FALSE, f"the catalogue says {said!r}"), d)
+        return best((worst(Judged(TRUE if said == value else FALSE, f"the catalogue says {said!r}"), d)
                       for d in self.denote(token).values()), f"{token} names nothing in the scene")
 
     def size(self, token: str, word: str) -> Judged:
@@ -433,7 +433,7 @@ class Episode:
             rest = [s.volume for k, s in self.solids.items() if self.names[k] != self.names[i]]
             ratio = (min(rest) / mine if word == "small" else mine / max(rest)) if rest else 0.0
             return Judged(TRUE if ratio >= SIZE_RATIO else DOUBTFUL if ratio > 1 else FALSE, f"{ratio:.2f} times")
-        return _best((_worst(judge(i), d) for i, d in self.denote(token).items()), f"{token} names nothing here")
+        return best((worst(judge(i), d) for i, d in self.denote(token).items()), f"{token} names nothing here")
 
     def place(self, token: str, where: str) -> Judged:
         """The destination and board (upper: the highest, lower: the lowest) the record places the target on."""
@@ -454,10 +454,10 @@ class Episode:
         return Judged(TRUE, "no contact")
 
     def safe(self, token: str) -> Judged:
-        return _worst(self.untouched(None), Judged(TRUE if TARGET_ID in self.denote(token) else FALSE, token))
+        return worst(self.untouched(None), Judged(TRUE if TARGET_ID in self.denote(token) else FALSE, token))
 
     def clear(self, token: str, obstacle: str) -> Judged:
-        return _worst(_best((_worst(self.untouched(i), d) for i, d in self.denote(obstacle).items()),
+        return worst(best((worst(self.untouched(i), d) for i, d in self.denote(obstacle).items()),
                             f"{obstacle} names nothing in the scene"), self.safe(token))
 
     def _judge(self, kind: str, args: list[str]) -> Judged | None:
@@ -471,7 +471,7 @@ class Episode:
             code = {"ref": args[-1], "board": args[-1], "edge": "edge"}.get(kind, f"{kind}:{'+'.join(args[1:])}")
             return self.denoted(f"{args[0]}@{code}")
         if kind in ("hard", "light"):  # the degree is not re-measured: the interaction it qualifies is
-            return _best((self.happened(f"{k}({args[0]},{args[1]})") for k in ("hit", "knocks")), "")
+            return best((self.happened(f"{k}({args[0]},{args[1]})") for k in ("hit", "knocks")), "")
         if kind in ("colour", "material"):
             return self.catalogue(kind, *args)
         return getattr(self, kind)(*args)
@@ -561,22 +561,23 @@ class Report:
                for f in self.findings) < self.examples:
             self.findings.append(finding)
 
+    def tally(self, index: int, lang: str, text: str, verdicts: dict[str, Judged | None]) -> None:
+        """Count the verdicts of one caption's facts (None: unchecked) of episode ``index``."""
+        self.captions += 1
+        for fact, judged in verdicts.items():
+            tally = self.tallies.setdefault(_kind(fact), Tally())
+            tally.claims += 1
+            name = "unchecked" if judged is None else VERDICTS[judged.verdict]
+            setattr(tally, name, getattr(tally, name) + 1)
+            if judged is not None and judged.verdict != TRUE:
+                self._note(Finding(index, lang, text, fact, name, judged.measured))
+
     def add(self, episode: Episode) -> None:
         """Judge every fact of every caption of ``episode``, and check that its major outcomes are stated."""
         record = episode.record
         self.episodes += 1
         for caption in record.captions:
-            self.captions += 1
-            for fact in caption.facts:
-                judged, tally = episode.check(fact), self.tallies.setdefault(_kind(fact), Tally())
-                tally.claims += 1
-                if judged is None:
-                    tally.unchecked += 1
-                    continue
-                name = VERDICTS[judged.verdict]
-                setattr(tally, name, getattr(tally, name) + 1)
-                if judged.verdict != TRUE:
-                    self._note(Finding(record.index, caption.lang, caption.text, fact, name, judged.measured))
+            self.tally(record.index, caption.lang, caption.text, {f: episode.check(f) for f in caption.facts})
         languages = {c.lang for c in record.captions}
         self.majors += len(languages) * sum(o.kind in MAJOR and o.subject >= FIRST_OBSTACLE_ID for o in record.outcomes)
         missing = unstated_majors(record)

@@ -6,10 +6,12 @@ the parser that reads them back, its tokenizer) and one `Language` in the
 registry (`register`, `get`, `codes`). The language-neutral rest is here:
 `grammar` plans what a caption says (which outcomes, in what order, which
 instance with which locator and attributes) and has each registered language
-realise it (`describe`); `parse` recovers a caption's facts exactly
-(`caption_facts`) and reads a model's sentences leniently (what the grounded
-metrics use); `relations` holds the spatial and size words' truth, `truth`
-checks facts against an episode's record.
+realise it (`describe`), `naming` names its instances, `bands` says how sure
+a caption written from a future's likelihood is (its hedges); `parse` recovers
+a caption's facts exactly (`caption_facts`) and reads a model's sentences
+leniently (what the grounded metrics use); `relations` holds the spatial and
+size words' truth, `truth` checks facts against an episode's record (and a
+hedged caption's bands against its likelihood).
 """
 
 from bila_sim.language import en, ja

@@ -14,6 +14,8 @@ from bila_sim.facts import STATES, Outcome
 
 ORDER_WORDS = ("then", "so")
 """Kinds of the facts a joiner word states (`order_fact`): a sequence word, a causal one."""
+BAND_WORD = "band"
+"""Kind of the fact a hedge states (`band_fact`)."""
 
 
 def locator_fact(name: str, code: str) -> str:
@@ -57,3 +59,19 @@ def split_order_fact(fact: str) -> tuple[str, str, str] | None:
         return None
     p, q = rest[:-1].split(";")
     return word, p, q
+
+
+def band_fact(band: str, fact: str) -> str:
+    """``band(B;F)``: the caption says fact ``F`` (an outcome, ``safe`` or ``clear`` fact) with the
+    hedge of band ``B`` (``likely``, ``possible``: `bila_sim.language.bands`). A fact said without a
+    hedge in a caption written from a likelihood has none: it is said as certain."""
+    return f"{BAND_WORD}({band};{fact})"
+
+
+def split_band_fact(fact: str) -> tuple[str, str] | None:
+    """A band fact as (band, F); None for any other fact."""
+    word, _, rest = fact.partition("(")
+    if word != BAND_WORD or not rest.endswith(")") or ";" not in rest:
+        return None
+    band, _, inner = rest[:-1].partition(";")
+    return band, inner

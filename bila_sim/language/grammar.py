@@ -38,7 +38,11 @@ How a sentence is built
    Degree words ("hard", "lightly", 強く, 軽く) only where the struck object's
    jolt says so (`Outcome.speed` against `HARD_SPEED`, `LIGHT_SPEED`: what a
    person sees, not the impulse, which grows with how long a contact lasts).
-   Hedges ("probably", たぶん) are free.
+   Hedges only from a likelihood (`bila_sim.language.bands`): each clause says its
+   outcome with the band of its probability over the future's noisy rollouts
+   ("will", "will probably", "might"; でしょう, おそらく, かもしれません), an
+   outcome below the last band is unsaid with what it caused; without one nothing
+   is hedged.
    Objects are named (`Refs`) with catalogue attributes (colour, material, size
    relative to the scene's other objects) and locators from
    `bila_sim.language.relations`.
@@ -66,8 +70,11 @@ a locator (``apple@left``, ``apple@behind:book``,
 
 * order: ``then(P;Q)`` (a sequence word says Q comes after P) and ``so(P;Q)`` (a
   causal word or a fused verb says P caused Q), P and Q outcome facts.
+* band: ``band(likely;F)``, ``band(possible;F)``: a hedge says F (an outcome, ``safe``
+  or ``clear`` fact) has that band's probability; in a caption written from a likelihood a
+  fact said without a hedge is certain (`bila_sim.language.bands`).
 
-Hedges are not facts. ``stated`` keeps the outcome indices.
+``stated`` keeps the outcome indices.
 
 Truthfulness
 ------------
@@ -83,17 +90,13 @@ episode states. All randomness comes from the ``rng`` argument.
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import cache
 
 import numpy as np
 
 from bila_sim.errors import UnknownNameError
 from bila_sim.facts import (
-    FOREARM_ID,
-    HAND_ID,
     STATES,
     TARGET_ID,
     Outcome,
@@ -101,10 +104,22 @@ from bila_sim.facts import (
     is_collision,
     primary_interaction,
 )
-from bila_sim.language import relations
-from bila_sim.language.fact_strings import order_fact, outcome_fact
+from bila_sim.language.bands import (
+    CERTAIN,
+    HEDGED,
+    POSSIBLE,
+    Likelihood,
+    band_of,
+    check_likelihood,
+    clear_probability,
+    missing_consequences,
+    outcome_bands,
+    safe_probability,
+)
+from bila_sim.language.fact_strings import band_fact, order_fact, outcome_fact
+from bila_sim.language.naming import Refs, pick, say
 from bila_sim.language.registry import Language, codes, get
-from bila_sim.world.catalog import DESTINATIONS, OBJECTS, ROOMS, get_destination, get_object
+from bila_sim.world.catalog import DESTINATIONS, OBJECTS, ROOMS, get_destination
 from bila_sim.world.physics import TIMESTEP
 
 MAJOR = ("tips_over", "falls_off", "rolls", "knocks")
@@ -119,17 +134,8 @@ OPTIONAL_P = 0.03
 """Chance that a reference states a minor outcome (another hit, a push)."""
 FUSE_P = 0.75
 """Chance that an interaction and its object's (evidenced) change of state share one verb."""
-MODIFIER_P = 0.15
-"""Chance that a first mention of a unique-type obstacle says where it is (when something is clear)."""
-SALIENT_LOCATOR_P = 0.8
-"""Chance that a locator is the salient one (the first true one, in `_LOCATOR_ORDER`) rather than any true one."""
 DEGREE_P = 0.95
 """Chance that a clause with a clearly hard or light contact says so."""
-HEDGE_P = 0.06
-"""Chance of a hedge ("probably", たぶん), which each language's realiser draws last."""
-ZIPF_S = 1.5
-"""Zipf exponent of `say`: 0 is uniform; at 1.5 the first of 40 wordings is said
-about 40 % of the time, the last a few times in ten thousand."""
 HARD_SPEED = 0.4
 """Speed change (m/s) of the struck object at or above which a contact is said to be hard."""
 LIGHT_SPEED = 0.03
@@ -142,15 +148,10 @@ FIXED_CONSEQUENCE = "tips_over"
 """The consequence `template_caption` says unless told another."""
 LONG_GAP = 0.5
 """Seconds between two clauses' outcomes from which "after a while" (しばらくして) is true."""
-ORDINALS = ("first", "second", "third", "fourth", "fifth")
-"""Order codes of the instances of a duplicated type that nothing spatial tells apart, by mention."""
-
-_LOCATOR_ORDER = ("edge", "upper", "lower", "left", "right", "near", "far", "between", "next_to", "left_of",
-                  "right_of", "behind", "front")
-"""Locator codes, most noticeable first."""
+MAX_MISSING = 1
+"""The most consequences the stored outcomes lack that one reference tells (`missing_consequences`)."""
 _NAMED = {e.name for e in (*OBJECTS, *DESTINATIONS, *ROOMS)} | {"hand", "forearm"}
 """Everything a language has a display name for."""
-_AGENT_NAMES = {HAND_ID: "hand", FOREARM_ID: "forearm"}
 
 
 @dataclass(frozen=True)
@@ -183,133 +184,6 @@ def template_caption(lang: str, target: str, obstacle: str, consequence: str = F
                            consequence=templates.consequences[consequence])
 
 
-def pick(rng: np.random.Generator, options: Sequence):
-    """One option, drawn uniformly from ``rng`` (the only source of randomness here)."""
-    return options[int(rng.integers(len(options)))]
-
-
-@cache
-def _zipf(n: int) -> np.ndarray:
-    weights = 1.0 / np.arange(1, n + 1) ** ZIPF_S
-    return np.cumsum(weights / weights.sum())
-
-
-def say(rng: np.random.Generator, options: Sequence):
-    """One wording from a lexicon list, the earlier ones more often (Zipf, `ZIPF_S`): people
-    share a few common phrasings and use the rest now and then, so that references agree on
-    common words and still use the whole lexicon."""
-    return options[min(int(np.searchsorted(_zipf(len(options)), rng.random(), side="right")), len(options) - 1)]
-
-
-# ---- naming instances -------------------------------------------------------------------------
-
-
-class Refs:
-    """Names the instances of one sentence and collects the facts the names state.
-
-    The first mention of an obstacle decides its locator (for a duplicated type
-    one that picks it out, else an order word; for a unique type maybe a true
-    modifier) and its attributes; later mentions repeat the locator or say
-    "that apple", never a bare definite article for a duplicated type. What an
-    obstacle's phrase looks like is the language's (`Language.obstacle`).
-    """
-
-    def __init__(self, things: Sequence[Thing], language: Language, destination: str,
-                 rng: np.random.Generator) -> None:
-        self.things = {t.id: t for t in things}
-        self.language, self.rng, self.destination = language, rng, destination
-        self.boards = len(get_destination(destination).boards)
-        self.counts = Counter(t.name for t in things if t.id != TARGET_ID)
-        self.codes: dict[int, str | None] = {}
-        self.last: dict[str, int] = {}
-        self.facts: set[str] = set()
-
-    def canon(self, i: int) -> str:
-        """The instance as the facts write it (its first mention decides the locator)."""
-        if i in _AGENT_NAMES:
-            return _AGENT_NAMES[i]
-        name = self.things[i].name
-        code = self.codes.get(i)
-        return name if code is None else f"{name}@{code}"
-
-    def __call__(self, i: int, forms: Sequence[str] | None = None) -> str:
-        """A noun phrase for instance ``i``; ``forms`` overrides the target's first-mention frames."""
-        lexicon = self.language.lexicon
-        if i in _AGENT_NAMES:
-            return say(self.rng, lexicon.AGENT[_AGENT_NAMES[i]])
-        name = self.things[i].name
-        x = self.language.display_name(name)
-        again = i in self.codes
-        if not again:
-            self.codes[i] = None if i == TARGET_ID else self._choose_code(i)
-        first = self._attributes(i, x) if not again else x
-        if i == TARGET_ID:
-            if again:
-                return pick(self.rng, lexicon.TARGET_AGAIN).format(x=x)
-            return say(self.rng, forms if forms is not None else lexicon.TARGET).format(x=first)
-        phrase = self.language.obstacle(self, i, x, first, again)
-        self.last[name] = i
-        return phrase
-
-    def _choose_code(self, i: int) -> str | None:
-        t = self.things[i]
-        things = list(self.things.values())
-        if self.counts[t.name] > 1:
-            found = relations.locators(t, things, self.boards)
-            if found:
-                return self._salient(found)
-            used = [j for j in self.codes if j != i and self.things[j].name == t.name]
-            if self.counts[t.name] == 2:
-                return "other" if used else "first"
-            return ORDINALS[len(used)]
-        found = relations.modifiers(t, things, self.boards)
-        salient = [c for c in found if c in ("edge", "upper", "lower")]
-        if salient:  # what stands out is said by everyone
-            return salient[0]
-        if found and self.rng.random() < MODIFIER_P:
-            return self._salient(found)
-        return None
-
-    def _salient(self, codes: list[str]) -> str:
-        """Mostly the code a person notices first (the edge, the board, then left / right, ...)."""
-        if self.rng.random() < SALIENT_LOCATOR_P:
-            return min(codes, key=lambda c: _LOCATOR_ORDER.index(c.split(":")[0]))
-        return pick(self.rng, codes)
-
-    def _attributes(self, i: int, x: str) -> str:
-        """``x`` with the attributes this mention states (facts recorded).
-
-        Salience decides what is said, as every annotator mentions what stands
-        out: the colour if the catalogue has one, else the material, else the
-        size against the scene; it is said on every first mention, the next one
-        in that order mostly too (the lexicon's ``SECOND_ATTRIBUTE_P``). The
-        references of one episode thus share them, and a caption that does not
-        look at the objects misses them.
-        """
-        kind = get_object(self.things[i].name)
-        size = relations.size_word(self.things[i], list(self.things.values()))
-        lexicon, said = self.language.lexicon, self.canon(i)
-        found: list[tuple[str, str, str]] = []
-        if kind.colour in lexicon.COLOUR:
-            found.append(("colour", kind.colour, lexicon.COLOUR[kind.colour]))
-        if kind.material:
-            found.append(("material", kind.material, lexicon.MATERIAL[kind.material]))
-        if size is not None:
-            found.append(("size", size, pick(self.rng, lexicon.SIZE[size])))
-        chosen = found[:1]
-        if len(found) > 1 and self.rng.random() < lexicon.SECOND_ATTRIBUTE_P:
-            chosen.append(found[1])
-        order = ("size", "colour", "material")  # English adjective order; Japanese reads well in it too
-        words = []
-        for fact, value, word in sorted(chosen, key=lambda f: order.index(f[0])):
-            words.append((fact, word))
-            self.facts.add(f"{fact}({said},{value})")
-        arrange = getattr(lexicon, "arrange_attributes", None)  # a language's own word order, if it has one
-        if arrange is not None:
-            return arrange(words, x)
-        return lexicon.ATTRIBUTE_SEPARATOR.join([*(w for _, w in words), x])
-
-
 # ---- what to say, in what order ---------------------------------------------------------------
 
 
@@ -332,35 +206,45 @@ def _with_causes(outcomes: list[Outcome], chosen: set[int]) -> set[int]:
     return closed
 
 
-def required(outcomes: list[Outcome]) -> set[int]:
+def _told(outcomes: list[Outcome], said: set[int] | None) -> list[int]:
+    """The indices of the outcomes a caption may tell: all, or those a likelihood leaves ``said``."""
+    return list(range(len(outcomes))) if said is None else sorted(said)
+
+
+def required(outcomes: list[Outcome], said: set[int] | None = None) -> set[int]:
     """What every caption of the episode states: the primary interaction, the first
     `REQUIRED_MAJORS` major consequences that befall its two objects, and their causes in a
-    collision; the target's own change of state in a safe placement."""
-    if not is_collision(outcomes):
-        return {i for i, o in enumerate(outcomes) if o.subject == TARGET_ID and o.kind in STATES}
-    primary = _primary(outcomes)
+    collision; the target's own change of state in a safe placement. With ``said`` (the outcomes a
+    likelihood leaves said, closed under their causes) the same of those alone."""
+    told = _told(outcomes, said)
+    if not is_collision([outcomes[i] for i in told]):
+        return {i for i in told if outcomes[i].subject == TARGET_ID and outcomes[i].kind in STATES}
+    primary = told[_primary([outcomes[i] for i in told])]
     pair = {outcomes[primary].subject, outcomes[primary].object}
-    majors = sorted((o.step, i) for i, o in enumerate(outcomes) if o.kind in MAJOR and o.subject in pair)
+    majors = sorted((outcomes[i].step, i) for i in told if outcomes[i].kind in MAJOR and outcomes[i].subject in pair)
     return _with_causes(outcomes, {i for _, i in majors[:REQUIRED_MAJORS]} | {primary})
 
 
-def assigned(outcomes: list[Outcome], reference: int, n_refs: int) -> set[int]:
+def assigned(outcomes: list[Outcome], reference: int, n_refs: int, said: set[int] | None = None) -> set[int]:
     """The major outcomes beyond `required` that reference ``reference`` of ``n_refs`` states, dealt
     out in step order so that every major outcome is in at least one reference of its episode."""
-    if not is_collision(outcomes):
+    told = _told(outcomes, said)
+    if not is_collision([outcomes[i] for i in told]):
         return set()
-    must = required(outcomes)
-    rest = [i for i, o in enumerate(outcomes) if o.kind in MAJOR and i not in must]
+    must = required(outcomes, said)
+    rest = [i for i in told if outcomes[i].kind in MAJOR and i not in must]
     return set(rest[reference % n_refs::n_refs])
 
 
-def _choose(outcomes: list[Outcome], rng: np.random.Generator, reference: int, n_refs: int) -> set[int]:
-    must = required(outcomes)
-    if not is_collision(outcomes):
+def _choose(outcomes: list[Outcome], rng: np.random.Generator, reference: int, n_refs: int,
+            said: set[int] | None) -> set[int]:
+    told = _told(outcomes, said)
+    must = required(outcomes, said)
+    if not is_collision([outcomes[i] for i in told]):
         return must
-    must |= assigned(outcomes, reference, n_refs)
-    extra = {i for i, o in enumerate(outcomes)
-             if i not in must and rng.random() < (FURTHER_P if o.kind in MAJOR else OPTIONAL_P)}
+    must |= assigned(outcomes, reference, n_refs, said)
+    extra = {i for i in told
+             if i not in must and rng.random() < (FURTHER_P if outcomes[i].kind in MAJOR else OPTIONAL_P)}
     return _with_causes(outcomes, must | extra)
 
 
@@ -369,13 +253,15 @@ Clause = tuple[int, int]
 verb or -1)."""
 
 
-def _clauses(outcomes: list[Outcome], chosen: set[int], rng: np.random.Generator) -> list[Clause]:
+def _clauses(outcomes: list[Outcome], chosen: set[int], rng: np.random.Generator,
+             bands: list[str | None]) -> list[Clause]:
     """The chosen outcomes in telling order: the order they happened (the outcome list's, where a
     cause comes before what it caused), so that every clause is told no earlier than the one before.
 
     An interaction shares its verb with its object's change of state ("knocks the cup over") only
-    when that change is evidenced, caused by it, and the next chosen outcome: fusing it with a
-    later one would tell the outcomes in between after it, out of time order."""
+    when that change is evidenced, caused by it, the next chosen outcome and as likely (its
+    ``bands``: one verb has one hedge): fusing it with a later one would tell the outcomes in
+    between after it, out of time order."""
     order: list[Clause] = []
     todo = sorted(chosen)
     while todo:
@@ -386,7 +272,7 @@ def _clauses(outcomes: list[Outcome], chosen: set[int], rng: np.random.Generator
             j = todo[0]
             n = outcomes[j]
             if (n.subject == o.object and n.kind in STATES and n.cause == i and n.evidenced
-                    and rng.random() < FUSE_P):
+                    and bands[j] == bands[i] and rng.random() < FUSE_P):
                 fused = todo.pop(0)
         order.append((i, fused))
     return order
@@ -416,7 +302,17 @@ class Sentence:
     board: int
     rng: np.random.Generator
     untouched: list[int]
-    """The obstacles, which a safe sentence may say the target leaves untouched."""
+    """The obstacles a safe sentence may say the target leaves untouched (as likely as ``safe``)."""
+    mode: str = "collision"
+    """What the sentence tells: ``collision`` (its clauses), ``safe`` (a placement that touches
+    nothing, then the clauses, the target's own states) or ``place`` (only the placement: a
+    likelihood left every outcome unsaid)."""
+    bands: list[str] = field(default_factory=list)
+    """Each clause's band (`bila_sim.language.bands`); all certain without a likelihood."""
+    safe_band: str = CERTAIN
+    """The band of a safe sentence's placement without contact."""
+    whole: bool = False
+    """Whether a hedge before the whole sentence says its one band (its clauses are then unmarked)."""
     facts: set[str] = field(default_factory=set)
     then_said: bool = False
     """Whether a sequence word is said already (one "then" a sentence reads better than several)."""
@@ -427,8 +323,20 @@ class Sentence:
 
     @property
     def collision(self) -> bool:
-        """Whether the episode is a collision one (else the sentence is a safe placement's)."""
-        return is_collision(self.outcomes)
+        """Whether the sentence tells its clauses alone (a collision's, or whatever a likelihood
+        leaves of a safe placement's), not a safe placement first (`mode`)."""
+        return self.mode == "collision"
+
+    @property
+    def placing(self) -> bool:
+        """Whether the sentence says only that the target is placed (`mode` ``place``)."""
+        return self.mode == "place"
+
+    def claim(self, fact: str, band: str) -> None:
+        """Record ``fact`` said with the hedge of ``band`` (its band fact too, when it is hedged)."""
+        self.facts.add(fact)
+        if band in HEDGED:
+            self.facts.add(band_fact(band, fact))
 
     def pick(self, options: Sequence):
         return pick(self.rng, options)
@@ -487,9 +395,9 @@ class Sentence:
         """Record the facts of clause ``k``'s outcomes (names decided by now); a fused verb ("knock
         the cup over") claims the interaction caused the change of state, an ``so`` fact."""
         i, fused = self.clauses[k]
-        self.facts.add(outcome_fact(self.outcomes[i], self.refs.canon))
+        self.claim(outcome_fact(self.outcomes[i], self.refs.canon), self.bands[k])
         if fused >= 0:
-            self.facts.add(outcome_fact(self.outcomes[fused], self.refs.canon))
+            self.claim(outcome_fact(self.outcomes[fused], self.refs.canon), self.bands[k])
             self.facts.add(order_fact("so", self.outcomes, i, fused, self.refs.canon))
 
     def degree(self, k: int) -> str | None:
@@ -525,16 +433,41 @@ class Sentence:
 
 
 def _caption(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int, language: Language,
-             rng: np.random.Generator, reference: int, n_refs: int) -> Caption:
-    """Reference ``reference`` of ``n_refs``: choose what to state, order it, realise it in ``language``."""
-    chosen = _choose(outcomes, rng, reference, n_refs)
-    clauses = _clauses(outcomes, chosen, rng)
+             rng: np.random.Generator, reference: int, n_refs: int, likelihood: Likelihood | None) -> Caption:
+    """Reference ``reference`` of ``n_refs``: choose what to state (what a ``likelihood`` leaves said),
+    order it, realise it in ``language`` with each clause's band."""
+    bands = outcome_bands(outcomes, likelihood)
+    said = None if likelihood is None else {i for i, band in enumerate(bands) if band is not None}
+    chosen = _choose(outcomes, rng, reference, n_refs, said)
+    clauses = _clauses(outcomes, chosen, rng, bands)
     refs = Refs(things, language, destination, rng)
     untouched = [t.id for t in things if t.id != TARGET_ID]
-    s = Sentence(outcomes, clauses, refs, destination, board, rng, untouched)
+    mode, safe_band, told = ("collision" if is_collision(outcomes) else "safe"), CERTAIN, list(outcomes)
+    if likelihood is not None:
+        said = band_of(safe_probability(likelihood)) if mode == "safe" else None
+        untouched = [j for j in untouched if band_of(clear_probability(j, likelihood)) == said]
+        for outcome, band in _missing(outcomes, likelihood, things, reference, n_refs, said is not None):
+            clauses.append((len(told), -1))
+            told.append(outcome)
+            bands.append(band)
+        mode = "safe" if said is not None else "collision" if clauses else "place"
+        safe_band = said or CERTAIN
+    s = Sentence(told, clauses, refs, destination, board, rng, untouched, mode,
+                 [bands[i] for i, _ in clauses], safe_band)
     text = language.sentence(s)
-    stated = sorted({i for clause in clauses for i in clause if i >= 0})
+    stated = sorted({i for clause in clauses for i in clause if 0 <= i < len(outcomes)})
     return Caption(language.code, text, tuple(stated), tuple(sorted(s.facts | refs.facts)))
+
+
+def _missing(outcomes: list[Outcome], likelihood: Likelihood, things: Sequence[Thing], reference: int, n_refs: int,
+             safe: bool) -> list[tuple[Outcome, str]]:
+    """The consequences the stored outcomes lack that reference ``reference`` of ``n_refs`` tells, told
+    last: each certain or likely one, the possible ones dealt out among the references (at most
+    `MAX_MISSING`); a safe sentence (``safe``) tells only the target's own changes of state."""
+    found = [(o, band) for o, band in missing_consequences(outcomes, likelihood, {t.id for t in things})
+             if not safe or (o.subject == TARGET_ID and o.kind in STATES)]
+    possible = [f for f in found if f[1] == POSSIBLE]
+    return ([f for f in found if f[1] != POSSIBLE] + possible[reference % n_refs::n_refs])[:MAX_MISSING]
 
 
 def _references(make: Callable[[int], Caption], n_refs: int) -> list[Caption]:
@@ -554,14 +487,19 @@ def _references(make: Callable[[int], Caption], n_refs: int) -> list[Caption]:
 
 
 def describe(outcomes: list[Outcome], things: Sequence[Thing], destination: str, board: int,
-             rng: np.random.Generator, n_refs: int = 5) -> list[Caption]:
+             rng: np.random.Generator, n_refs: int = 5, likelihood: Likelihood | None = None) -> list[Caption]:
     """``n_refs`` references in each registered language, in registration order (`codes`), for one episode.
 
     ``things`` are the target and every obstacle as the head camera sees them
     (`bila_sim.world.view.scene_things`): names, attributes and locators come
     from them. ``board`` is the destination board the target is placed on.
+    ``likelihood`` (`bila_sim.language.bands.Likelihood`: a future's probabilities,
+    `bila_sim.episode.futures.Futures.probabilities`) hedges every clause by its band and leaves
+    what is unlikely unsaid; without it the captions tell the outcomes as they happened.
     """
+    if likelihood is not None:
+        check_likelihood(likelihood)
     return [caption for language in map(get, codes())
             for caption in _references(
-                lambda k, language=language: _caption(outcomes, things, destination, board, language, rng, k, n_refs),
-                n_refs)]
+                lambda k, language=language: _caption(outcomes, things, destination, board, language, rng, k, n_refs,
+                                                      likelihood), n_refs)]

@@ -15,7 +15,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 
-from bila_sim.language.fact_strings import locator_fact
+from bila_sim.language.bands import CERTAIN, HEDGED
+from bila_sim.language.fact_strings import band_fact, locator_fact
 from bila_sim.language.registry import Language
 from bila_sim.world.catalog import DESTINATIONS, OBJECTS
 
@@ -181,13 +182,21 @@ class Clauses:
     obj: str | None = None
     previous: list[str] = field(default_factory=list)
     """The outcome facts of the clause read last, in the order its verb states them."""
+    band: str = CERTAIN
+    """The band of the clause read last (a clause that leaves out its modal shares it)."""
+
+    def hedge(self, facts: Iterable[str], band: str) -> None:
+        """Record that ``facts`` are said with the hedge of ``band`` (nothing for a certain one)."""
+        if band in HEDGED:
+            self.reader.facts.update(band_fact(band, f) for f in facts)
 
     def add(self, kinds: tuple[str, ...], subject: str, obj: str | None, agent: str | None, degree: str | None,
-            order: str | None = None):
+            order: str | None = None, band: str = CERTAIN):
         """Record one clause's facts; returns the (subject, object) a following clause may refer to.
         ``order`` is what the joiner before it claims (`bila_sim.language.fact_strings.ORDER_WORDS`):
         ``"then"`` (after every outcome of the previous clause) or ``"so"`` (caused by the previous
-        clause's first outcome); a fused verb (kinds ``hit`` and a state) claims its own ``so``."""
+        clause's first outcome); a fused verb (kinds ``hit`` and a state) claims its own ``so``.
+        ``band`` is the clause's (`bila_sim.language.bands`): its outcome facts' band facts."""
         r = self.reader
         said: list[str] = []
         obj = self.obj if obj == "it" else r.entity(obj) if obj and obj.startswith("#") else obj
@@ -214,6 +223,8 @@ class Clauses:
                 raise CaptionParseError("a causal word with no clause before it")
             r.facts.add(f"so({self.previous[0]};{said[0]})")
         self.previous = said
+        self.hedge(said, band)
+        self.band = band
         if degree is not None:
             r.facts.add(f"{degree}({subject},{obj})")
         return grammatical

@@ -13,6 +13,13 @@ name the locator is true of. Order words ("the other apple", codes ``first``,
 ``other``, ``second``...) say which was mentioned first, not where it is, so
 they denote every instance of the type. A fact is true when some choice of the
 denoted instances makes it true.
+
+A caption written from a likelihood (`bila_sim.language.bands`) is checked with that
+likelihood: each ``band(B;F)`` fact against the probability of F, and each outcome, ``safe``
+or ``clear`` fact said without one as certain (p >= 0.9). What the likelihood measures of an
+outcome is checked against it alone: a change of state of X and the target landing on O need
+not be in the stored outcomes; a hit or knock of O must be one (the likelihood knows only that
+O is touched, not by what), with its p(touched O) in the band.
 """
 
 from __future__ import annotations
@@ -30,7 +37,16 @@ from bila_sim.facts import (
     touched_obstacles,
 )
 from bila_sim.language import relations
-from bila_sim.language.fact_strings import split_fact, split_order_fact
+from bila_sim.language.bands import (
+    CERTAIN,
+    Likelihood,
+    check_likelihood,
+    clear_probability,
+    in_band,
+    outcome_key,
+    safe_probability,
+)
+from bila_sim.language.fact_strings import split_band_fact, split_fact, split_order_fact
 from bila_sim.language.grammar import interaction_strength
 from bila_sim.world.catalog import get_destination, get_object
 
@@ -171,28 +187,77 @@ _CHECKS: dict[str, tuple[int, Callable[[_Episode, list[str]], bool]]] = {
 """Fact kind -> (number of arguments, the check)."""
 
 
+_BANDED = (*INTERACTIONS, *STATES, "safe", "clear")
+"""Fact kinds a caption written from a likelihood says with a band."""
+
+
+def _holds(e: _Episode, fact: str) -> bool:
+    """Whether one fact (not a band fact) is true of the stored episode."""
+    order = split_order_fact(fact)
+    if order is not None:
+        return _order(e, *order)
+    kind, args = split_fact(fact)
+    arity, check = _CHECKS.get(kind, (-1, None))
+    try:
+        return check is not None and len(args) == arity and check(e, args)
+    except (KeyError, StopIteration, ValueError):  # an unknown catalogue name
+        return False
+
+
+def _probabilities(e: _Episode, fact: str, likelihood: Likelihood) -> list[float]:
+    """The probabilities a banded fact may have, one per choice of the instances it denotes (a hit or
+    knock: of each stored outcome it can mean)."""
+    kind, args = split_fact(fact)
+    try:
+        if kind in ("hit", "knocks"):
+            stored = _denoted_outcomes(e, fact)
+            return [likelihood.get(outcome_key(kind, -1, e.outcomes[i].object), 0.0) for i in stored]
+        if kind == "lands_on" and len(args) == 2:
+            return [likelihood.get(outcome_key(kind, s, o), 0.0) for s in e.denote(args[0]) for o in e.denote(args[1])]
+        if kind in STATES and len(args) == 1:
+            return [likelihood.get(outcome_key(kind, s, -1), 0.0) for s in e.denote(args[0])]
+        if kind == "safe" and len(args) == 1 and e.denote(args[0]):
+            return [safe_probability(likelihood)]
+        if kind == "clear" and len(args) == 2 and e.denote(args[0]):
+            return [clear_probability(o, likelihood) for o in e.denote(args[1])]
+    except (KeyError, StopIteration, ValueError):  # an unknown catalogue name
+        return []
+    return []
+
+
+def _in_band(e: _Episode, fact: str, band: str, likelihood: Likelihood) -> bool:
+    """Whether a fact said with ``band`` has a probability in it (and a hit or knock happened)."""
+    try:
+        return any(in_band(p, band) for p in _probabilities(e, fact, likelihood))
+    except ValueError:  # an unknown band
+        return False
+
+
 def false_facts(facts: Sequence[str], outcomes: Sequence[Outcome], things: Sequence[Thing], destination: str,
-                board: int) -> list[str]:
+                board: int, likelihood: Likelihood | None = None) -> list[str]:
     """The facts (of one caption) that the episode does not bear out, in the order given; [] when all hold.
 
     ``board`` is the placement's board (``placement_surface``). A fact of an
     unknown kind, with the wrong number of arguments, or naming an object the
-    scene does not hold, is false.
+    scene does not hold, is false. With ``likelihood`` (the caption's, `bila_sim.language.bands`)
+    every banded fact is checked against it (see the module docstring); without one a band fact
+    is false: a caption of the stored outcomes has no hedge.
     """
     episode = _Episode(outcomes, things, destination, board)
+    if likelihood is not None:
+        check_likelihood(likelihood)
+    hedged = {split[1]: split[0] for f in facts if (split := split_band_fact(f)) is not None}
     bad = []
     for fact in facts:
-        order = split_order_fact(fact)
-        if order is not None:
-            if not _order(episode, *order):
-                bad.append(fact)
-            continue
-        kind, args = split_fact(fact)
-        arity, check = _CHECKS.get(kind, (-1, None))
-        try:
-            ok = check is not None and len(args) == arity and check(episode, args)
-        except (KeyError, StopIteration, ValueError):  # an unknown catalogue name
-            ok = False
+        split = split_band_fact(fact)
+        if split is not None:
+            ok = likelihood is not None and split[1] in facts and _in_band(episode, split[1], split[0], likelihood)
+        elif likelihood is not None and split_fact(fact)[0] in _BANDED:
+            kind = split_fact(fact)[0]
+            stored = kind in ("lands_on", *STATES) or _holds(episode, fact)  # what the likelihood cannot tell
+            ok = stored and _in_band(episode, fact, hedged.get(fact, CERTAIN), likelihood)
+        else:
+            ok = _holds(episode, fact)
         if not ok:
             bad.append(fact)
     return bad

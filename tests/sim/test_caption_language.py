@@ -1,6 +1,7 @@
 """Caption language: order facts (then / so) and the between locator read back exactly, "after a
 while" only after a long gap, English adjective order, safe sentences without repetition, Japanese
-subjects and hedges, and the frame counter (`tools/caption_frames.py`) on a real dataset."""
+subjects, no hedge in a caption of the stored outcomes, and the frame counter
+(`tools/caption_frames.py`) on a real dataset."""
 
 from __future__ import annotations
 
@@ -99,7 +100,8 @@ def test_after_a_while_only_after_a_long_gap():
     long_steps = int(LONG_GAP / TIMESTEP) + 10
     short = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("hit", TARGET_ID, 6, 20, -1)]
     long = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("hit", TARGET_ID, 6, 10 + long_steps, -1)]
-    short_captions, long_captions = _many(short, things, 80), _many(long, things, 80)
+    # The second hit is a minor outcome, said by a few references in a hundred.
+    short_captions, long_captions = _many(short, things, 80), _many(long, things, 300)
     _round_trip(short_captions + long_captions)
     assert not any(re.search(AFTER_A_WHILE, c.text) for c in short_captions)
     for lang in ("en", "ja"):
@@ -187,18 +189,24 @@ def test_japanese_subject_is_said_after_an_opening_and_where_it_changes():
     assert seen > 10
 
 
-def test_no_hedge_with_a_certain_ending():
-    hedged = 0
-    for c in _japanese_captions(9, 300):
-        hedge = next((h for h in sorted(ja_words.HEDGE, key=len, reverse=True) if c.text.startswith(h)), None)
-        if hedge is None:
-            continue
-        hedged += 1
-        body = c.text.rstrip("。")
-        assert not any(body.endswith(e.replace("{p}", "")) for e in ja_words.CERTAIN_ENDINGS), c.text
-        if hedge in ja_words.CERTAIN_HEDGES:
-            assert not any(body.endswith(e.replace("{p}", "")) for e in ja_words.UNCERTAIN_ENDINGS), c.text
-    assert hedged > 0
+def test_captions_of_the_stored_outcomes_carry_no_hedge():
+    """Without a likelihood a hedge would say nothing: no sentence hedge, no modal but "will", no
+    Japanese band adverb, closing link or hedged ending."""
+    hedged_endings = [e[3:] for table in (ja_words.SHORT_ENDINGS, ja_words.LONG_ENDINGS)
+                      for band in ("likely", "possible") for e in table[band]]
+    adverbs = [a for words in ja_words.BAND_ADVERBS.values() for a in words]
+    rng = np.random.default_rng(9)
+    for episode in range(150):
+        outcomes, names = random_episode(rng)
+        for c in describe(outcomes, things_of(names, episode), names[1], 0, np.random.default_rng(episode)):
+            assert not any(f.startswith("band(") for f in c.facts), c.text
+            if c.lang == "en":
+                assert not re.search(r"\b(might|may|could|probably|likely|perhaps|maybe|possibly|chances)\b",
+                                     c.text.lower()), c.text
+            else:
+                assert not any(c.text.rstrip("。").endswith(e) for e in hedged_endings), c.text
+                assert not any(a in c.text for a in adverbs), c.text
+                assert not any(w in c.text for w in ("可能性", "公算", "かもしれ", "おそれ")), c.text
 
 
 # ---- the frame counter ---------------------------------------------------------------------------------

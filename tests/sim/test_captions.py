@@ -188,7 +188,7 @@ def test_primary_interaction_and_major_consequences_are_required():
 
 
 def test_minor_outcomes_are_sometimes_stated_and_sometimes_not():
-    stated = [c.stated for seed in range(10) for c in captions_for("many_hits", seed)]
+    stated = [c.stated for seed in range(30) for c in captions_for("many_hits", seed)]
     for minor in (1, 2, 4):
         assert any(minor in s for s in stated) and any(minor not in s for s in stated)
 

@@ -69,6 +69,17 @@ def test_the_checker_imports_none_of_the_grammars_definitions():
         ("bila_sim.language.fact_strings", "split_fact"), ("bila_sim.language.fact_strings", "split_order_fact")}
 
 
+def test_the_hedge_checker_imports_none_of_the_grammars_definitions():
+    path = Path(independent.__file__).with_name("independent_hedges.py")
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    grammar = ("bila_sim.language.bands", "bila_sim.language.grammar")
+    assert not {m for m in imported if m.startswith((*FORBIDDEN, *grammar))}
+    language = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module.startswith("bila_sim.language")]
+    assert {(n.module, a.name) for n in language for a in n.names} == {
+        ("bila_sim.language.fact_strings", "split_fact"), ("bila_sim.language.fact_strings", "split_band_fact")}
+
+
 def test_footprint_gaps_and_the_open_sides_of_every_furniture():
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
     assert polygon_gap(square, square + (3, 0)) == pytest.approx(2.0)

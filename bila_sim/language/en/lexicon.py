@@ -2,7 +2,7 @@
 
 `bila_sim.language.en.realise` draws from these tables and
 `bila_sim.language.en.parse` compiles them back into patterns, so the two cannot
-drift apart. Verb phrases are bare (the realiser adds "will"); ``{o}`` is an
+drift apart. Verb phrases are bare (the realiser adds the modal of their band, `MODAL`); ``{o}`` is an
 object's noun phrase, ``{d}`` the destination, ``{a}`` the agent of a passive,
 ``{t}`` / ``{r}`` the target as subject / as the robot's object, ``{p}`` the
 destination as a place. No phrase contains a comma or " and ": those mark
@@ -968,84 +968,43 @@ LIGHT_POST = (
 
 # ---- frames -------------------------------------------------------------------------------------
 
-HEDGE = (
-    "Probably ",
-    "It looks like ",
-    "It seems that ",
-    "Most likely ",
-    "I think ",
-    "Chances are ",
-    "By the look of it, ",
-    "Judging from the scene, ",
-    "I expect ",
-    "It seems likely that ",
-    "Presumably ",
-    "In all likelihood, ",
-    "From what I can see, ",
-    "My guess is that ",
-    "It appears that ",
-    "I suspect ",
-    "I believe ",
-    "Odds are ",
-    "Looking at the scene, ",
-    "Maybe ",
-    "Perhaps ",
-    "Likely ",
-    "It would seem that ",
-    "As far as I can tell, ",
-    "To my eye, ",
-    "I'd say ",
-    "I reckon ",
-    "I imagine ",
-    "It is likely that ",
-    "It is probable that ",
-    "There is a good chance that ",
-    "Apparently, ",
-    "Seemingly, ",
-    "Judging by the layout, ",
-    "From the look of things, ",
-    "Given the layout, ",
-    "If I had to guess, ",
-    "I would predict that ",
-    "My prediction is that ",
-    "I am fairly sure that ",
-    "Quite possibly, ",
-    "It's likely that ",
-    "Conceivably, ",
-    "Plausibly, ",
-    "Evidently, ",
-    "Predictably, ",
-    "As I see it, ",
-    "In my view, ",
-    "To me it seems that ",
-    "Based on the arrangement, ",
-    "From this viewpoint, ",
-    "Judging by the positions, ",
-    "Realistically, ",
-    "Unfortunately, ",
-    "Sadly, ",
-    "No doubt ",
-    "Almost certainly ",
-    "In all probability, ",
-    "As expected, ",
-    "Unsurprisingly, ",
-    "I would bet that ",
-    "Chances are high that ",
-    "It stands to reason that ",
-    "Going by the picture, ",
-    "Most probably, ",
-    "I strongly suspect that ",
-    "Going by experience, ",
-    "I'm fairly confident that ",
-    "I'd wager that ",
-    "Foreseeably, ",
-    "Inevitably, ",
-    "Predictably enough, ",
-    "Clearly, ",
-    "Naturally, ",
-    "As one might expect, ",
-    "As you might guess, ",
-)
+MODAL = {
+    "certain": ("will",),
+    "likely": ("will probably", "will likely", "will most likely"),
+    "possible": ("might", "may", "could"),
+}
+"""What a clause says before its verb phrase, by the band of its outcome (`bila_sim.language.bands`):
+"will" alone is certain."""
+SAFE_MODAL = {"certain": ("will",), "likely": MODAL["likely"], "possible": ("might",)}
+"""The modals of a safe placement ("the robot could put ..." would say it is able to)."""
+SENTENCE_HEDGE = {
+    "likely": (
+        "Probably ",
+        "Most likely ",
+        "Chances are ",
+        "In all likelihood, ",
+        "It is likely that ",
+        "Odds are ",
+        "There is a good chance that ",
+        "Most probably, ",
+        "In all probability, ",
+        "It is probable that ",
+        "I expect ",
+        "Presumably ",
+    ),
+    "possible": (
+        "Perhaps ",
+        "Maybe ",
+        "Possibly, ",
+        "It is possible that ",
+        "There is a chance that ",
+        "Conceivably, ",
+        "It could be that ",
+    ),
+}
+"""Hedges before a whole sentence whose clauses all have one band (each then says "will")."""
+HEDGE = tuple(h for hedges in SENTENCE_HEDGE.values() for h in hedges)
+"""Every sentence hedge, whatever its band (what a reader strips before reading the rest)."""
 WHEN = {
     "above": (
         "When the robot places {t} on the {p}",
@@ -1182,6 +1141,23 @@ SAFE = {
         "the robot will carefully slide {r} onto the {p} without any collision",
     ),
 }
+PLACE = {
+    "above": (
+        "the robot will place {r} on the {p}",
+        "{t} will be placed on the {p}",
+        "the robot will set {r} down on the {p}",
+        "{t} will be put down on the {p}",
+        "the robot will lower {r} onto the {p}",
+        "{t} will end up on the {p}",
+    ),
+    "front": (
+        "the robot will slide {r} into the {p}",
+        "{t} will be slid onto the {p}",
+        "the robot will push {r} into the {p}",
+        "{t} will be put into the {p}",
+    ),
+}
+"""A sentence that only says the target is placed: what is left when every outcome is too unlikely to say."""
 CLEAR = (
     " missing {o}",
     " leaving {o} untouched",

@@ -5,7 +5,9 @@ The inverse of `bila_sim.language.en.realise`, compiled from the same lexicon.
 a token (`bila_sim.language.reading`), cuts the rest at the realiser's joiners
 and matches each clause whole against the verb phrases; a clause without a
 subject of its own takes it from the joiner (the previous subject after "and",
-the previous object after "which", the target after an opening).
+the previous object after "which", the target after an opening). A clause's
+band is its modal's (`lexicon.MODAL`), the sentence hedge's, or, for a clause
+said without a modal ("and then fall", "causing it to fall"), the previous one's.
 """
 
 from __future__ import annotations
@@ -34,14 +36,34 @@ from bila_sim.language.reading import (
 )
 from bila_sim.language.registry import Language, PhraseGroup, get
 
-_ORDER = ({t.split("{np}")[0]: None for t in lexicon.NEUTRAL_JOINERS}
-          | {t.split("{np}")[0]: "then" for t in (*lexicon.SEQUENCE_JOINERS, *lexicon.LONG_JOINERS)}
-          | {t.split("{np}")[0]: "so" for t in lexicon.CAUSAL_JOINERS}
-          | {", which will ": None, ", which will then ": "then"}
-          | {j: None for j in lexicon.SAME_NEUTRAL}
-          | {j: "then" for j in (*lexicon.SAME_SEQUENCE, *lexicon.SAME_LONG)}
-          | {j: "so" for j in lexicon.SAME_CAUSAL})
-"""Joiner -> what it claims: ``then`` (a sequence word), ``so`` (a causal word) or nothing."""
+_MODAL_BAND = {m: band for band, modals in lexicon.MODAL.items() for m in modals}
+"""Modal -> the band it says."""
+_MODAL = "(?P<m>" + alt(_MODAL_BAND) + ")"
+_HEDGES = sorted(((h.lower(), band) for band, hedges in lexicon.SENTENCE_HEDGE.items() for h in hedges),
+                 key=lambda hb: -len(hb[0]))
+
+
+def _joiners(templates, word: str | None) -> dict[str, tuple[str | None, str | None]]:
+    """Each joiner template's text before its clause (every modal in place of its " will "), with
+    (what it claims, the modal it says or None)."""
+    out: dict[str, tuple[str | None, str | None]] = {}
+    for t in templates:
+        head = t.split("{np}")[0]
+        for modal in _MODAL_BAND if " will " in head else (None,):
+            out[head.replace(" will ", f" {modal} ", 1) if modal else head] = (word, modal)
+    return out
+
+
+_ORDER = (_joiners(lexicon.NEUTRAL_JOINERS, None)
+          | _joiners((*lexicon.SEQUENCE_JOINERS, *lexicon.LONG_JOINERS), "then")
+          | _joiners(lexicon.CAUSAL_JOINERS, "so")
+          | _joiners((", which will {np}",), None) | _joiners((", which will then {np}",), "then")
+          | _joiners((*lexicon.SAME_NEUTRAL,), None)
+          | _joiners((*lexicon.SAME_SEQUENCE, *lexicon.SAME_LONG), "then")
+          | _joiners(lexicon.SAME_CAUSAL, "so"))
+"""Joiner -> (what it claims: ``then`` (a sequence word), ``so`` (a causal word) or nothing; its modal)."""
+_WHICH = set(_joiners((", which will {np}", ", which will then {np}"), None))
+"""Joiners whose clause has the previous clause's object as its subject."""
 _SAME = {*lexicon.SAME_NEUTRAL, *lexicon.SAME_SEQUENCE, *lexicon.SAME_LONG, *lexicon.SAME_CAUSAL}
 """Joiners whose clause has the previous clause's subject, unsaid."""
 _JOINERS = sorted(set(_ORDER) | {t.split("{s}")[0] for t in lexicon.SAFE_THEN}, key=len, reverse=True)
@@ -60,7 +82,7 @@ def clauses(text: str) -> list[str]:
     """The clauses of ``text`` (folded, the final stop dropped, cut at commas and `lexicon.CLAUSE_WORDS`)
     that have their own future verb ("the mug will topple over"), spaces normalised."""
     pieces = (" ".join(p.split()) for p in _CLAUSE_BREAK.split(fold(text).rstrip(".")))
-    return [p for p in pieces if " will " in f" {p} "]
+    return [p for p in pieces if re.search(r"\b(?:will|might|may|could)\b", p)]
 
 
 def name_pattern(name: str) -> str:
@@ -199,8 +221,9 @@ def place_pattern() -> str:
 
 @cache
 def _frame(template: str) -> str:
-    """An opening / tail / safe template as a regex: {t}, {r}, {o} tokens, {p} a place."""
-    regex = re.escape(template.lower())
+    """An opening / tail / safe / placement template as a regex: {t}, {r}, {o} tokens, {p} a place,
+    its " will " any modal (group m)."""
+    regex = re.escape(template.lower()).replace(re.escape(" will "), rf" {_MODAL} ", 1)
     for slot in ("t", "r"):
         regex = regex.replace(re.escape("{" + slot + "}"), rf"(?P<{slot}>{TOKEN}|it)")
     regex = regex.replace(re.escape("{o}"), rf"(?P<o>{TOKEN})")
@@ -213,28 +236,32 @@ def _frame(template: str) -> str:
 def read(text: str) -> set[str]:
     """The facts of an English caption (`bila_sim.language.parse.caption_facts`)."""
     r = Reader(_language())
-    body = text.lower().rstrip(".")
-    for hedge in sorted(lexicon.HEDGE, key=len, reverse=True):
-        if body.startswith(hedge.lower()):
-            body = body[len(hedge):]
+    body, whole = text.lower().rstrip("."), None
+    for hedge, band in _HEDGES:
+        if body.startswith(hedge):
+            body, whole = body[len(hedge):], band
             break
     body = _np_regex().sub(lambda m: _noun_phrase(m, r), body)
     pieces = _SPLIT.split(body)
     head, rest = pieces[0], list(zip(pieces[1::2], pieces[2::2], strict=True))
     cl = Clauses(r)
-    if _safe(head, cl):
+    if _place(head, cl, whole):
+        if rest:
+            raise CaptionParseError(f"a bare placement says nothing more: {text!r}")
+        return r.facts
+    if _safe(head, cl, whole):
         for joiner, piece in rest:
-            subject, vp = _subject(piece, cl, joiner)
-            cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+            subject, vp, band = _subject(piece, cl, joiner, whole)
+            cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject), band=band)
         return r.facts
     head = _opening(head, cl)
-    subject, vp = _subject(head, cl, "")
+    subject, vp, band = _subject(head, cl, "", whole)
     vp = _tail(vp, cl)
-    cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject))
+    cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject), band=band)
     for joiner, piece in rest:
-        subject, vp = _subject(piece, cl, joiner)
+        subject, vp, band = _subject(piece, cl, joiner, whole)
         vp = _tail(vp, cl)
-        cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject), order=_ORDER.get(joiner))
+        cl.subject, cl.obj = cl.add(*_kinds_of(vp, subject), order=_ORDER.get(joiner, (None, None))[0], band=band)
     return r.facts
 
 
@@ -251,17 +278,28 @@ def _entity(token: str, cl: Clauses, it: str | None) -> str:
     return cl.reader.entity(token)
 
 
-def _subject(piece: str, cl: Clauses, joiner: str) -> tuple[str, str]:
-    """(subject entity, verb phrase) of a clause after ``joiner``."""
-    if joiner in (", which will ", ", which will then "):
-        return cl.obj, piece.removeprefix("then ")
+def _band(modal: str | None, cl: Clauses, whole: str | None) -> str:
+    """The band of a clause that says ``modal`` (None: none of its own, so the previous clause's),
+    under a sentence hedge of band ``whole`` (then every clause says "will" or nothing)."""
+    if whole is not None:
+        if modal not in (None, "will"):
+            raise CaptionParseError(f"{modal!r} under a sentence hedge")
+        return whole
+    return _MODAL_BAND[modal] if modal else cl.band
+
+
+def _subject(piece: str, cl: Clauses, joiner: str, whole: str | None) -> tuple[str, str, str]:
+    """(subject entity, verb phrase, band) of a clause after ``joiner``."""
+    said = _ORDER.get(joiner, (None, None))[1]  # the joiner's own modal
+    if joiner in _WHICH:
+        return cl.obj, piece.removeprefix("then "), _band(said, cl, whole)
     if joiner in _SAME:
-        return cl.subject, piece
-    m = re.fullmatch(rf"({TOKEN}|it) (?:will (?:then )?|to )(.*)", piece)
+        return cl.subject, piece, _band(None, cl, whole)
+    m = re.fullmatch(rf"(?P<s>{TOKEN}|it) (?:{_MODAL} (?:then )?|to )(?P<vp>.*)", piece)
     if not m:
         raise CaptionParseError(f"no subject in {piece!r}")
     it = cl.obj if joiner == ", causing " else cl.target
-    return _entity(m.group(1), cl, it), m.group(2)
+    return _entity(m.group("s"), cl, it), m.group("vp"), _band(m.group("m") or said, cl, whole)
 
 
 def _opening(head: str, cl: Clauses) -> str:
@@ -295,8 +333,24 @@ def _tail(vp: str, cl: Clauses) -> str:
     return vp
 
 
-def _safe(head: str, cl: Clauses) -> bool:
-    """Read a safe sentence's head (facts recorded); False when the head is not one."""
+def _place(head: str, cl: Clauses, whole: str | None) -> bool:
+    """Read a bare placement (its place fact recorded); False when the head is not one."""
+    for templates in lexicon.PLACE.values():
+        for t in templates:
+            m = re.fullmatch(_frame(t), head)
+            if m:
+                if whole is not None or m.group("m") != "will":
+                    raise CaptionParseError("a bare placement is certain: it has no hedge")
+                target = cl.reader.entity(m.groupdict().get("t") or m.groupdict().get("r"))
+                cl.target = target
+                cl.reader.facts.add(f"place({target},{place(m.group('p'), cl.reader.language)})")
+                return True
+    return False
+
+
+def _safe(head: str, cl: Clauses, whole: str | None) -> bool:
+    """Read a safe sentence's head (facts recorded, its band the following clauses may share); False
+    when the head is not one."""
     cl.target = find_target(cl.reader)
     clear = None
     for t in lexicon.CLEAR:
@@ -311,9 +365,10 @@ def _safe(head: str, cl: Clauses) -> bool:
                 token = m.groupdict().get("t") or m.groupdict().get("r")
                 target = cl.reader.entity(token)
                 cl.target = cl.subject = target
-                cl.reader.facts |= {f"safe({target})", f"place({target},{place(m.group('p'), cl.reader.language)})"}
-                if clear is not None:
-                    cl.reader.facts.add(f"clear({target},{clear})")
+                said = [f"safe({target})"] + ([f"clear({target},{clear})"] if clear is not None else [])
+                cl.reader.facts |= {*said, f"place({target},{place(m.group('p'), cl.reader.language)})"}
+                cl.band = _band(m.group("m"), cl, whole)
+                cl.hedge(said, cl.band)
                 return True
     return False
 

@@ -590,61 +590,14 @@ LIGHT = (
 
 # ---- frames -------------------------------------------------------------------------------------
 
-HEDGE = (
-    "たぶん、",
-    "おそらく、",
-    "どうやら",
-    "見たところ、",
-    "恐らく、",
-    "多分、",
-    "きっと、",
-    "見る限り、",
-    "どうも",
-    "ひょっとすると、",
-    "もしかすると、",
-    "見た感じ、",
-    "この配置だと、",
-    "画像を見る限り、",
-    "状況から見て、",
-    "おそらくですが、",
-    "この様子だと、",
-    "推測ですが、",
-    "予想では、",
-    "私の見立てでは、",
-    "配置から考えると、",
-    "恐らくは、",
-    "十中八九、",
-    "パッと見、",
-    "多分ですが、",
-    "この状況では、",
-    "様子からすると、",
-    "ことによると、",
-    "予測としては、",
-    "配置を見るに、",
-    "画面から判断して、",
-    "察するに、",
-    "思うに、",
-    "見立てとしては、",
-    "この並びだと、",
-    "残念ながら、",
-    "案の定、",
-    "十分ありえることとして、",
-    "まず間違いなく、",
-    "かなりの確率で、",
-    "高い確率で、",
-    "予想どおり、",
-    "どう見ても、",
-    "位置関係からして、",
-    "私の予想では、",
-    "推測するに、",
-    "直感的に、",
-    "経験上、",
-    "常識的に見て、",
-    "一目見て、",
-    "ざっと見て、",
-    "位置的に、",
-    "素人目にも、",
-)
+BAND_ADVERBS = {
+    "likely": ("おそらく", "たぶん", "恐らく", "多分", "高い確率で", "かなりの確率で", "十中八九"),
+    "possible": ("もしかすると", "ひょっとすると", "場合によっては", "もしかしたら", "ことによると"),
+}
+"""Adverbs that open a run of clauses of one hedged band (`bila_sim.language.bands`): before a
+clause or after its subject (ペットボトルはおそらく…)."""
+HEDGE = tuple(f"{a}、" for adverbs in BAND_ADVERBS.values() for a in adverbs)
+"""The band adverbs as they open a whole sentence (たぶん、…)."""
 WHEN = {
     "above": (
         "ロボットが{t}を{p}に置くと",
@@ -706,57 +659,91 @@ CLEAR = (
     ("ロボットは{t}を{o}に当てずに", ("{p}に", "置く", "g")),
 )
 """Safe openings that name an obstacle nothing touches."""
-SHORT_ENDINGS = (
-    "{p}でしょう",
-    "{p}だろう",
-    "{m}",
-    "{p}",
-    "{p}はずです",
-    "{p}ようです",
-    "{p}はずだ",
-    "{p}でしょうね",
-)
-"""Sentence endings said most often: short, as most written predictions are."""
-LONG_ENDINGS = (
-    "{p}と思います",
-    "{p}ことになるでしょう",
-    "{p}と予想されます",
-    "{p}可能性が高いです",
-    "{p}と見込まれます",
-    "{p}に違いありません",
-    "{p}ことになります",
-    "{p}だろうと思います",
-    "{p}見込みです",
-    "{p}と思われます",
-    "{p}かもしれません",
-    "{p}ことになりそうです",
-    "{p}と見られます",
-    "{p}と推測されます",
-    "{p}ことが予想されます",
-    "{p}と予測されます",
-    "{p}みたいです",
-    "{p}らしいです",
-    "{p}であろう",
-    "{p}と推察されます",
-    "{p}ものと思われます",
-    "{p}ことでしょう",
-    "{p}に相違ありません",
-    "{p}展開になるでしょう",
-    "{p}公算が大きいです",
-    "{p}と見てよいでしょう",
-    "{p}気がします",
-    "{p}と予期されます",
-    "{p}ものと予想されます",
-    "{p}見通しです",
-    "{p}ものと見られます",
-    "{p}確率が高いでしょう",
-    "{p}ように見えます",
-    "{p}ことになりそうだ",
-    "{p}結果になりそうです",
-    "{p}と読めます",
-    "{p}と判断できます",
-)
-ENDINGS = SHORT_ENDINGS + LONG_ENDINGS
+SHORT_ENDINGS = {
+    "certain": ("{p}でしょう", "{p}だろう", "{m}", "{p}", "{p}はずです", "{p}はずだ", "{p}でしょうね"),
+    "likely": ("{r}そうです", "{p}と思います", "{p}可能性が高いです"),
+    "possible": ("{p}かもしれません", "{p}可能性があります", "{p}かもしれない"),
+}
+"""Sentence endings said most often, by the band they say: short, as most written predictions are."""
+LONG_ENDINGS = {
+    "certain": (
+        "{p}ことになるでしょう",
+        "{p}と予想されます",
+        "{p}と見込まれます",
+        "{p}に違いありません",
+        "{p}ことになります",
+        "{p}見込みです",
+        "{p}と見られます",
+        "{p}と予測されます",
+        "{p}ことが予想されます",
+        "{p}であろう",
+        "{p}ことでしょう",
+        "{p}に相違ありません",
+        "{p}展開になるでしょう",
+        "{p}と予期されます",
+        "{p}ものと予想されます",
+        "{p}見通しです",
+        "{p}ものと見られます",
+        "{p}と判断できます",
+        "{p}と見てよいでしょう",
+    ),
+    "likely": (
+        "{p}公算が大きいです",
+        "{p}確率が高いでしょう",
+        "{p}ことになりそうです",
+        "{p}だろうと思います",
+        "{p}と思われます",
+        "{p}ものと思われます",
+        "{p}結果になりそうです",
+        "{p}と推測されます",
+        "{p}ことになりそうだ",
+        "{p}と推察されます",
+        "{p}と読めます",
+        "{p}ようです",
+        "{p}みたいです",
+        "{p}気がします",
+    ),
+    "possible": (
+        "{p}おそれがあります",
+        "{p}こともありえます",
+        "{p}可能性もあります",
+        "{p}かもしれませんね",
+        "{p}場合もあるでしょう",
+        "{p}こともあるでしょう",
+        "{p}可能性も否定できません",
+    ),
+}
+"""The rarer endings, by band."""
+CONJECTURE_ENDINGS = ("{p}でしょう", "{p}だろう", "{p}でしょうね", "{p}ことになるでしょう", "{p}ことでしょう",
+                      "{p}であろう", "{p}展開になるでしょう")
+"""Certain endings that read as a conjecture: after a likely adverb (おそらく…でしょう) they say likely."""
+ENDINGS = tuple(e for table in (SHORT_ENDINGS, LONG_ENDINGS) for band in table.values() for e in band)
+CLOSURES = {
+    "likely": ("{v}可能性が高く、", "{v}公算が大きく、", "{v}と思われ、"),
+    "possible": ("{v}かもしれず、", "{v}可能性があり、", "{v}おそれがあり、"),
+}
+"""Links that close a run of hedged clauses before a run of another band, saying the band they close."""
+AFTER_ADVERB = ("{r}そうです", "{p}と思います", "{p}だろうと思います", "{p}と思われます", "{p}ものと思われます",
+                "{p}ことになりそうです", "{p}ことになりそうだ", "{p}結果になりそうです", "{p}気がします",
+                "{v}と思われ、")
+"""The likely endings and closures that go with おそらく / たぶん said already (with the conjectures):
+not those that say the band again in so many words (可能性が高い), nor a formal or reading register
+(と推察されます, と読めます) たぶん does not go with."""
+HARM_ONLY = ("{p}おそれがあります", "{v}おそれがあり、")
+"""Endings and closures that say a risk (おそれ): never of a placement without contact."""
+PLACE = {
+    "above": (
+        ("ロボットは{t}を", ("{p}に", "置く", "g")),
+        ("{t}は", ("{p}に", "置かれる", "i")),
+        ("ロボットは{t}を", ("{p}の上に", "下ろす", "g")),
+        ("{t}は", ("{p}の上に", "下ろされる", "i")),
+    ),
+    "front": (
+        ("ロボットは{t}を", ("{p}に", "差し込む", "g")),
+        ("{t}は", ("{p}に", "差し込まれる", "i")),
+    ),
+}
+"""A sentence that only says the target is placed: what is left when every outcome is too unlikely to say."""
 FIRST_OF_TWO = "一方の{x}"
 """The first mention of one of exactly two instances told apart by order ("first" code)."""
 NEUTRAL_LINKS = (
@@ -855,14 +842,6 @@ OPENERS = ("今回、", "この場面では、", "置く過程で、", "動作�
 """Fronted adverbials of the whole prediction (no facts)."""
 LIGHT_FUSED = ("軽く", "そっと", "やさしく", "軽めに", "やんわりと", "弱く")
 """Light degree words that read well before a verb of knocking over (わずかに倒す reads "tilts slightly")."""
-CERTAIN_ENDINGS = ("{p}はずです", "{p}はずだ", "{p}に違いありません", "{p}に相違ありません", "{p}と判断できます")
-"""Endings that claim certainty: never after a hedge."""
-UNCERTAIN_ENDINGS = ("{p}かもしれません", "{p}気がします", "{p}みたいです", "{p}らしいです", "{p}ようです",
-                     "{p}ように見えます")
-"""Endings that say doubt: never after a hedge that claims certainty (`CERTAIN_HEDGES`)."""
-CERTAIN_HEDGES = ("きっと、", "十中八九、", "まず間違いなく、", "案の定、", "予想どおり、", "どう見ても、",
-                  "素人目にも、", "一目見て、")
-"""Hedges that claim certainty."""
 
 
 # ---- the data card's template captions --------------------------------------------------------

@@ -1,19 +1,23 @@
 """Japanese facts from Japanese sentences, exactly (`read`) and leniently (`phrase_groups`, `name_pattern`).
 
 The inverse of `bila_sim.language.ja.realise`, compiled from the same lexicon.
-`read` drops a hedge and the 。, replaces every noun phrase by a token
+`read` drops the 。, replaces every noun phrase by a token
 (`bila_sim.language.reading`), cuts the rest at 、 (skipping the connectives
 that stand alone there) and matches each segment whole against the openings
 and the predicates with every ending and link; a segment without a subject
-(が / は) of its own has the previous one.
+(が / は) of its own has the previous one. Bands are read by runs, as the
+realiser writes them: a band adverb opens a run, a closing link or the ending
+ends it and says its band unless the adverb did.
 """
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass, field
 from functools import cache
 
 from bila_sim.facts import STATES
+from bila_sim.language.bands import CERTAIN, LIKELY
 from bila_sim.language.ja import lexicon
 from bila_sim.language.ja.realise import conjugate
 from bila_sim.language.reading import (
@@ -37,9 +41,16 @@ from bila_sim.language.registry import Language, PhraseGroup, get
 
 _ANAPHORS = ("その", "同じ")
 """Determiners that point back to the last instance of a name said."""
-_ENDING_WORDS = [e.replace("{p}", "") for e in lexicon.ENDINGS if e.startswith("{p}") and e != "{p}"]
+_ENDING_BAND = {e[3:]: band for table in (lexicon.SHORT_ENDINGS, lexicon.LONG_ENDINGS)
+                for band, endings in table.items() for e in endings if e[:3] in ("{p}", "{r}") and len(e) > 3}
+"""Ending word (after the verb) -> the band it says; a bare verb or ます is certain."""
+_CONJECTURES = {e[3:] for e in lexicon.CONJECTURE_ENDINGS}
+_CLOSURE_BAND = {t.removeprefix("{v}").rstrip("、"): band for band, links in lexicon.CLOSURES.items() for t in links}
+"""Closing link word -> the band of the run it closes."""
+_ADVERBS = sorted(((a, band) for band, adverbs in lexicon.BAND_ADVERBS.items() for a in adverbs),
+                  key=lambda ab: -len(ab[0]))
 _LINK_WORDS = ["ます", "から", "ので", "ため", "ことで", "せいで", "ことにより", "が"]
-_SUFFIX = "(?P<suf>" + "|".join(sorted([*_ENDING_WORDS, *_LINK_WORDS], key=len, reverse=True)) + ")?"
+_SUFFIX = "(?P<suf>" + "|".join(sorted([*_ENDING_BAND, *_CLOSURE_BAND, *_LINK_WORDS], key=len, reverse=True)) + ")?"
 
 
 def _link_orders() -> tuple[dict[str, str | None], dict[str, str | None]]:
@@ -182,37 +193,94 @@ def _pred(body: str) -> tuple[tuple[str, ...], str | None, str | None, str | Non
 # ---- sentences --------------------------------------------------------------------------------
 
 
+@dataclass
+class _Run:
+    """The run of clauses being read: the band its adverb said, and the facts awaiting its band."""
+
+    clauses: Clauses
+    adverb: str | None = None
+    facts: list[str] = field(default_factory=list)
+
+    def open(self, band: str) -> None:
+        """A band adverb: it opens a run; the run before it, left open, was certain."""
+        if self.adverb is not None:
+            raise CaptionParseError("a band adverb inside a hedged run")
+        self.close(CERTAIN)
+        self.adverb = band
+
+    def after(self, suffix: str | None, final: bool) -> None:
+        """What the word after a clause's verb says of its run: a closing link ends it with its band,
+        the sentence's ending with its own (an adverb's, where one opened the run)."""
+        closing = _CLOSURE_BAND.get(suffix or "")
+        if closing is not None:
+            if final or self.adverb not in (None, closing):
+                raise CaptionParseError(f"the closing link {suffix!r} there says another band")
+            self.close(closing)
+        elif final:
+            ending = _ENDING_BAND.get(suffix or "", CERTAIN)
+            if self.adverb not in (None, ending) and not (self.adverb == LIKELY and suffix in _CONJECTURES):
+                raise CaptionParseError(f"the ending {suffix!r} does not go with a {self.adverb} adverb")
+            self.close(self.adverb or ending)
+
+    def close(self, band: str) -> None:
+        self.clauses.hedge(self.facts, band)
+        self.facts, self.adverb = [], None
+
+
+def _adverb(seg: str) -> tuple[str | None, str]:
+    """(band of the band adverb ``seg`` starts with or None, the rest of ``seg``)."""
+    for adverb, band in _ADVERBS:
+        if seg.startswith(adverb):
+            return band, seg[len(adverb):]
+    return None, seg
+
+
 def read(text: str) -> set[str]:
     """The facts of a Japanese caption (`bila_sim.language.parse.caption_facts`)."""
     r = Reader(_language())
-    body = text.rstrip("。")
-    for hedge in sorted(lexicon.HEDGE, key=len, reverse=True):
-        if body.startswith(hedge):
-            body = body[len(hedge):]
-            break
-    body = _np_regex().sub(lambda m: _noun_phrase(m, r), body)
+    body = _np_regex().sub(lambda m: _noun_phrase(m, r), text.rstrip("。"))
     cl = Clauses(r, target=find_target(r))
+    run = _Run(cl)
     segments = body.split("、")
-    safe = _safe(segments[0], cl)
-    if safe:
-        cl.subject = cl.target
-        segments.pop(0)
+    safe, read_any = False, False
     order: str | None = None  # what the link into the next clause claims
-    for seg in segments:
+    for index, seg in enumerate(segments):
+        final = index == len(segments) - 1
         if seg in lexicon.CONNECTIVES:
             order = order or _CONNECTIVE_ORDER.get(seg)
             continue
+        band, seg = _adverb(seg)
+        if band is not None:
+            run.open(band)
+            if not seg:  # said alone, before a comma
+                continue
+        if not read_any and (said := _safe(seg, cl)) is not None:
+            safe = read_any = True
+            cl.subject = cl.target
+            run.facts += said[0]
+            run.after(said[1], final)
+            continue
+        if not read_any and final and _place(seg, cl):
+            if run.adverb is not None:
+                raise CaptionParseError("a bare placement is certain: it has no hedge")
+            return r.facts
         if _opening(seg, cl):
             cl.subject = cl.target
             continue
         m = re.match(rf"({TOKEN})(が|は)", seg)
         if m:
             subject, seg = r.entity(m.group(1)), seg[m.end():]
+            band, seg = _adverb(seg)
+            if band is not None:
+                run.open(band)
         else:
             subject = cl.subject
         kinds, obj, degree, suffix = _pred(seg)
         # A safe sentence's links join the placement (no outcome) and the target's own states.
         cl.subject, cl.obj = cl.add(kinds, subject, obj, None, degree, order=None if safe else order)
+        read_any = True
+        run.facts += cl.previous
+        run.after(suffix, final)
         order = _SUFFIX_ORDER.get(suffix)
     return r.facts
 
@@ -227,28 +295,45 @@ def _opening(seg: str, cl: Clauses) -> bool:
     return False
 
 
-def _safe(seg: str, cl: Clauses) -> bool:
-    """Read a safe sentence's first part (up to its predicate's ending or link), facts recorded."""
+def _safe(seg: str, cl: Clauses) -> tuple[list[str], str | None] | None:
+    """Read a safe sentence's first part (up to its predicate's ending or link), facts recorded:
+    (its safe and clear facts, which take its band, and the word after its verb); None when it is
+    not one."""
     for opening, (comp, verb, cls) in [*(p for ps in lexicon.SAFE.values() for p in ps), *lexicon.CLEAR]:
-        regex = _frame(opening) + _frame(comp) + _forms(verb, cls) + _SUFFIX
-        m = re.fullmatch(regex, seg) or re.fullmatch(regex + rf"({TOKEN})は(.*)", seg)
+        m = re.fullmatch(_frame(opening) + _frame(comp) + _forms(verb, cls) + _SUFFIX, seg)
         if not m:
             continue
         target = cl.reader.entity(m.group("t"))
         cl.target = target
-        cl.reader.facts |= {f"safe({target})", f"place({target},{place(m.group('p'), cl.reader.language)})"}
+        said = [f"safe({target})"]
         if "o" in m.groupdict() and m.group("o"):
-            cl.reader.facts.add(f"clear({target},{cl.reader.entity(m.group('o'))})")
-        return True
+            said.append(f"clear({target},{cl.reader.entity(m.group('o'))})")
+        cl.reader.facts |= {*said, f"place({target},{place(m.group('p'), cl.reader.language)})"}
+        return said, m.group("suf")
+    return None
+
+
+def _place(seg: str, cl: Clauses) -> bool:
+    """Read a bare placement (its place fact recorded), a certain sentence; False when it is not one."""
+    for opening, (comp, verb, cls) in (p for ps in lexicon.PLACE.values() for p in ps):
+        m = re.fullmatch(_frame(opening) + _frame(comp) + _forms(verb, cls) + _SUFFIX, seg)
+        if m and _ENDING_BAND.get(m.group("suf") or "", CERTAIN) == CERTAIN:
+            target = cl.reader.entity(m.group("t"))
+            cl.target = target
+            cl.reader.facts.add(f"place({target},{place(m.group('p'), cl.reader.language)})")
+            return True
     return False
 
 
 # ---- lenient readers for model outputs ---------------------------------------------------------
 
 def _lenient(pred: lexicon.Verb) -> tuple[str, int]:
+    """A predicate as a loose regex: any words in its slots, maybe a degree word before its verb
+    (白いコップに軽く接触し), as the realiser puts one there."""
     comp, verb, cls = pred
     regex, size = lenient(comp, r"[^、。]+?")
-    return regex + _forms(verb, cls), size + len(conjugate(verb, cls)[0])
+    degree = alt((*lexicon.HARD, *lexicon.LIGHT, *lexicon.LIGHT_FUSED))
+    return regex + f"{degree}?" + _forms(verb, cls), size + len(conjugate(verb, cls)[0])
 
 
 def phrase_groups() -> list[PhraseGroup]:

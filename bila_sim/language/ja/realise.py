@@ -7,18 +7,32 @@ where it is the previous one, and the sentence ends in one of the lexicon's
 endings (short ones mostly). A safe sentence says the target is placed, maybe
 that an obstacle stays untouched, then what becomes of the target. Every word
 comes from `bila_sim.language.ja.lexicon`.
+
+Bands (`bila_sim.language.bands`). A Japanese hedge scopes over the clauses
+chained to it, so the clauses go in *runs* of one band. A hedged run may open
+with a band adverb (おそらく, もしかすると: `lexicon.BAND_ADVERBS`), and must
+where a certain run comes before it (else the hedge would reach back over it);
+it ends in an ending of its band (かもしれません; おそらく…でしょう) or, when
+another run follows, a closing link that says its band (〜可能性が高く、,
+〜かもしれず、: `lexicon.CLOSURES`). A certain run has neither: "will" is the
+unmarked prediction (でしょう, はずです).
 """
 
 from __future__ import annotations
 
 from bila_sim.facts import STATES, TARGET_ID
+from bila_sim.language.bands import CERTAIN, HEDGED, LIKELY
 from bila_sim.language.fact_strings import locator_fact
-from bila_sim.language.grammar import HEDGE_P, LONG_GAP, Refs, Sentence, say
+from bila_sim.language.grammar import LONG_GAP, Refs, Sentence, say
 from bila_sim.language.ja import lexicon
 from bila_sim.world.catalog import get_destination
 
 SHORT_ENDING_P = 0.85
 """Chance that a sentence ends in one of the short endings (でしょう, はずです, ...)."""
+ADVERB_P = 0.6
+"""Chance that a hedged run says its band adverb where it need not (its ending or closing link says it)."""
+ADVERB_AFTER_SUBJECT_P = 0.4
+"""Chance that a band adverb comes after the clause's subject (ペットボトルはおそらく…) rather than before it."""
 FRAMES = (("plain", 5), ("when", 4), ("opener", 1))
 """The first clause's frames and their weights: plain (Xが / Xは ...), an opening about the placing
 (ロボットが…置くと、…), a fronted adverbial (今回、…)."""
@@ -66,15 +80,11 @@ def obstacle(refs: Refs, i: int, x: str, first: str, again: bool) -> str:
 
 
 def sentence(c: Sentence) -> str:
-    """The whole sentence: the collision's clauses or the safe placement, maybe hedged, with its 。."""
-    body, ending = _collision(c) if c.collision else _safe(c, c.untouched)
-    if c.rng.random() < HEDGE_P and ending not in lexicon.CERTAIN_ENDINGS:
-        # A hedge never with an ending that claims certainty, nor a certain hedge with a doubtful one.
-        hedges = lexicon.HEDGE
-        if ending in lexicon.UNCERTAIN_ENDINGS:
-            hedges = tuple(h for h in hedges if h not in lexicon.CERTAIN_HEDGES)
-        body = c.say(hedges) + body
-    return body + "。"
+    """The whole sentence: the collision's clauses, the safe placement or the bare placement, each run
+    of clauses with its band, with its 。."""
+    if c.placing:
+        return _place(c) + "。"
+    return (_collision(c) if c.collision else _safe(c, c.untouched)) + "。"
 
 
 def target_forms(c: Sentence, forms: tuple[str, ...] = lexicon.TARGET) -> tuple[str, ...]:
@@ -117,6 +127,62 @@ def _pred(c: Sentence, k: int) -> tuple[str, str, str]:
     return comp.format(o=obj, d=d) + adverb, verb, cls
 
 
+class _Runs:
+    """The bands of a sentence's units (its clauses; a safe sentence's placement first) and the
+    hedge words that mark the runs of one band."""
+
+    def __init__(self, c: Sentence, bands: list[str]) -> None:
+        self.c, self.bands = c, bands
+        self.adverb = False
+        """Whether the run being written said its band adverb."""
+
+    def adverb_for(self, u: int) -> str:
+        """The band adverb unit ``u`` opens with ('' for none): said where a hedged run follows a
+        certain one, else now and then at a hedged run's start."""
+        band = self.bands[u]
+        if u > 0 and band == self.bands[u - 1]:
+            return ""
+        self.adverb = band in HEDGED and ((u > 0 and self.bands[u - 1] == CERTAIN) or self.c.rng.random() < ADVERB_P)
+        return self.c.say(lexicon.BAND_ADVERBS[band]) if self.adverb else ""
+
+    def closes(self, u: int) -> bool:
+        """Whether unit ``u`` ends a hedged run that another run follows (a closing link then)."""
+        return u + 1 < len(self.bands) and self.bands[u] in HEDGED and self.bands[u + 1] != self.bands[u]
+
+    def _fits(self, words: str, band: str, harm: bool) -> bool:
+        """Whether an ending or closure of ``band`` fits the run: no risk (おそれ) of a placement
+        without contact; after a likely adverb only those that go with it (`lexicon.AFTER_ADVERB`)."""
+        return ((harm or words not in lexicon.HARM_ONLY)
+                and not (self.adverb and band == LIKELY and words not in lexicon.AFTER_ADVERB))
+
+    def closure(self, u: int, verb: str, harm: bool = True) -> str:
+        """The link that closes unit ``u``'s run on ``verb``, saying its band (`closes`)."""
+        links = [t for t in lexicon.CLOSURES[self.bands[u]] if self._fits(t, self.bands[u], harm)]
+        return self.c.pick(links).format(v=verb)
+
+    def end(self, verb: str, cls: str, harm: bool = True) -> str:
+        """The sentence's ending on its last verb, in the last run's band: a likely run that said
+        おそらく may end in a conjecture (でしょう)."""
+        band = self.bands[-1]
+        table = lexicon.SHORT_ENDINGS if self.c.rng.random() < SHORT_ENDING_P else lexicon.LONG_ENDINGS
+        endings = [e for e in table[band] if self._fits(e, band, harm)]
+        if band == LIKELY and self.adverb:
+            endings += [e for e in lexicon.CONJECTURE_ENDINGS if e in table[CERTAIN]]
+        renyou = conjugate(verb, cls)[0]
+        return self.c.say(endings).format(p=verb, r=renyou, m=renyou + "ます")
+
+
+def _with_adverb(runs: _Runs, u: int, who: str, comp: str, first: bool = False) -> str:
+    """A clause (its subject phrase ``who`` and predicate ``comp``) with unit ``u``'s band adverb,
+    before the subject or after it; at the start of the sentence maybe with a comma."""
+    adverb = runs.adverb_for(u)
+    if not adverb:
+        return who + comp
+    if who and runs.c.rng.random() < ADVERB_AFTER_SUBJECT_P:
+        return who + adverb + comp
+    return adverb + ("、" if first and runs.c.rng.random() < 0.5 else "") + who + comp
+
+
 def _link(c: Sentence, k: int, verb: str, cls: str) -> tuple[str, str | None]:
     """The previous verb in a connective form leading into clause ``k``, and what the link claims
     (``"then"``, ``"so"`` or None: `Sentence.order_fact`)."""
@@ -128,19 +194,15 @@ def _link(c: Sentence, k: int, verb: str, cls: str) -> tuple[str, str | None]:
             options += [(t, "then") for t in lexicon.LONG_LINKS]
     if c.causal(k):
         options += [(t, "so") for t in lexicon.CAUSAL_LINKS]
-    template, word = c.pick_joiner(options)
+    # さらに…さらに reads as a list: a connective word once a sentence, whatever verb form leads to it.
+    said = {t.partition("、")[2] for t, _ in c.joiners} - {""}
+    template, word = c.pick_joiner([o for o in options if o[0].partition("、")[2] not in said] or options)
     return template.format(te=te, r=renyou, v=verb), word
 
 
-def _end(c: Sentence, verb: str, cls: str) -> tuple[str, str]:
-    """The sentence's ending on its last verb, and the ending's template."""
-    endings = lexicon.SHORT_ENDINGS if c.rng.random() < SHORT_ENDING_P else lexicon.LONG_ENDINGS
-    ending = c.say(endings)
-    return ending.format(p=verb, m=conjugate(verb, cls)[0] + "ます"), ending
-
-
-def _collision(c: Sentence) -> tuple[str, str]:
+def _collision(c: Sentence) -> str:
     o = c.outcome(0)
+    runs = _Runs(c, c.bands)
     frame = c.pick([f for f, w in FRAMES for _ in range(w)])
     approach = get_destination(c.dest).approach
     text = ""
@@ -159,53 +221,69 @@ def _collision(c: Sentence) -> tuple[str, str]:
         topic = o.subject if particle == "は" else -1
     comp, verb, cls = _pred(c, 0)
     c.state(0)
-    text += who + comp
+    text += _with_adverb(runs, 0, who, comp, first=frame == "plain")
     subject = o.subject
     for k in range(1, len(c.clauses)):
         ok = c.outcome(k)
-        link, word = _link(c, k, verb, cls)
+        closed = runs.closes(k - 1)
+        link, word = (runs.closure(k - 1, verb), None) if closed else _link(c, k, verb, cls)
         text += link
         # A subject left unsaid is read as the previous one; a は-topic stays the topic.
         # After a fused clause (its object fell too), a new clause about the subject names it
-        # again ("AがBを倒し、Aが転がり"): dropped, it could be read as either.
-        drop = ok.subject == subject and (topic < 0 or topic == subject) and c.clauses[k - 1][1] < 0
+        # again ("AがBを倒し、Aが転がり"): dropped, it could be read as either. After a
+        # closing link (a new run) it is said again too.
+        drop = (ok.subject == subject and (topic < 0 or topic == subject) and c.clauses[k - 1][1] < 0
+                and not closed)
         who = "" if drop else c.refs(ok.subject) + "が"
         comp, verb, cls = _pred(c, k)
         c.state(k)
         if word is not None:
             c.order_fact(k, word)
-        text += who + comp
+        text += _with_adverb(runs, k, who, comp)
         subject = ok.subject
-    ending, template = _end(c, verb, cls)
-    return text + ending, template
+    return text + runs.end(verb, cls)
 
 
 def _safe(c: Sentence, untouched: list[int]) -> str:
-    """No contact; maybe an obstacle left untouched; then what becomes of the target itself."""
+    """No contact; maybe an obstacle left untouched; then what becomes of the target itself. The
+    placement is the first unit of the runs, with the safe band."""
+    runs = _Runs(c, [c.safe_band, *c.bands])
     approach = get_destination(c.dest).approach
     target = c.refs.canon(TARGET_ID)
+    adverb = runs.adverb_for(0)
+    text = adverb + ("、" if adverb and c.rng.random() < 0.5 else "")
     if untouched and c.rng.random() < 0.5:
         opening, (comp, verb, cls) = c.say(lexicon.CLEAR)
         j = c.pick(untouched)
         t = c.refs(TARGET_ID, lexicon.TARGET if opening.startswith("{t}") else lexicon.TARGET_OBJ)
-        text = opening.format(t=t, o=c.refs(j))
-        c.facts.add(f"clear({target},{c.refs.canon(j)})")
+        text += opening.format(t=t, o=c.refs(j))
+        c.claim(f"clear({target},{c.refs.canon(j)})", c.safe_band)
     else:
         opening, (comp, verb, cls) = c.say(lexicon.SAFE[approach])
         t = c.refs(TARGET_ID, target_forms(c) if opening.startswith("{t}") else lexicon.TARGET_OBJ)
-        text = opening.format(t=t)
-    c.facts.add(f"safe({target})")
+        text += opening.format(t=t)
+    c.claim(f"safe({target})", c.safe_band)
     text += comp.format(p=c.place())
-    if c.clauses:
-        renyou, te = conjugate(verb, cls)
-        text += verb + "が、" if c.rng.random() < 0.3 else c.pick((te + "、", renyou + "、その後、"))
-        verb = ""
-        text += c.refs(TARGET_ID) + "は"
-        for k in range(len(c.clauses)):
-            if k:
-                text += conjugate(verb, cls)[1] + "、"
-            comp, verb, cls = _pred(c, k)
-            c.state(k)
-            text += comp
-    ending, template = _end(c, verb, cls)
-    return text + ending, template
+    if not c.clauses:
+        return text + runs.end(verb, cls, harm=False)
+    renyou, te = conjugate(verb, cls)
+    if runs.closes(0):
+        text += runs.closure(0, verb, harm=False)
+    elif c.safe_band == CERTAIN and c.rng.random() < 0.3:  # "placed, but ...": a hedge would end at が
+        text += verb + "が、"
+    else:
+        text += c.pick((te + "、", renyou + "、その後、"))
+    for k in range(len(c.clauses)):
+        if k:
+            text += runs.closure(k, verb) if runs.closes(k) else conjugate(verb, cls)[1] + "、"
+        comp, verb, cls = _pred(c, k)
+        c.state(k)
+        text += _with_adverb(runs, k + 1, c.refs(TARGET_ID) + "は" if k == 0 else "", comp)
+    return text + runs.end(verb, cls)
+
+
+def _place(c: Sentence) -> str:
+    """Only that the target is placed (every outcome too unlikely to say): certain."""
+    opening, (comp, verb, cls) = c.say(lexicon.PLACE[get_destination(c.dest).approach])
+    t = c.refs(TARGET_ID, target_forms(c) if opening.startswith("{t}") else lexicon.TARGET_OBJ)
+    return opening.format(t=t) + comp.format(p=c.place()) + _Runs(c, [CERTAIN]).end(verb, cls)
