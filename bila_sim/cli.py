@@ -91,7 +91,7 @@ def _validate(args: argparse.Namespace) -> int:
     print("\n".join(validate(args.dir)))
     if not args.independent:
         return 0
-    from bila_sim.data.independent import independent_check
+    from bila_sim.data.independent_hedges import independent_check
 
     report = independent_check(args.dir)
     print("\n".join(_independent_lines(report)))

@@ -86,14 +86,12 @@ def random_likelihood(outcomes: list[Outcome], rng: np.random.Generator,
     any touch, and maybe a consequence of one of ``ids`` that the outcomes lack."""
     likelihood: dict[tuple[str, int, int], float] = {}
     for o in outcomes:
-        if o.kind in ("hit", "knocks"):
-            key = ("touched", o.object, -1)
-        elif o.kind == "lands_on":
-            key = ("lands_on", o.subject, o.object)
+        if o.kind in ("hit", "knocks", "lands_on"):
+            key = (o.kind, o.subject, o.object)
         else:
             key = (o.kind, o.subject, -1)
         likelihood[key] = float(rng.choice(PROBABILITIES))
-    touched = [p for (kind, _, _), p in likelihood.items() if kind in ("touched", "lands_on")]
+    touched = [p for (kind, _, _), p in likelihood.items() if kind in ("hit", "lands_on")]
     likelihood[("collision", -1, -1)] = max([*touched, float(rng.choice(PROBABILITIES))])
     if ids and rng.random() < 0.5:
         kind = str(rng.choice(["tips_over", "falls_off", "rolls", "pushed"]))

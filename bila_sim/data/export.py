@@ -17,7 +17,8 @@ as 3x3 / 4x4 arrays, the captions (all, with their ``stated`` outcomes and canon
 names of `bila_sim.Outcome`, `InstanceRecord` and `ContactEvent` (schema 2: evidence and
 impulses, each object's head-camera position, board, edge distance and footprint); and the futures
 (schema 4, `bila_sim.data.futures`): ``p_collision`` (NaN without futures), ``futures_stable``, the
-``probabilities`` of every fact and the ``rollouts`` with their noise and outcomes (empty without).
+``probabilities`` of every fact, the ``rollouts`` with their noise and outcomes and the
+``hedged_captions`` that say what they make likely (empty without).
 ``model_xml`` and ``initial_qpos`` (for replays) stay in the bila folder.
 ``datasets`` is imported only here, when an export runs (an optional dependency).
 
@@ -139,6 +140,8 @@ def hf_features():
                          "outcomes": seq({"kind": value("string"), "subject": value("int16"),
                                           "object": value("int16"), "step": value("int32"),
                                           "cause": value("int16"), "evidence": value("int16")})}),
+        "hedged_captions": seq({"lang": value("string"), "text": value("string"), "stated": seq(value("int16")),
+                                "facts": seq(value("string"))}),
     })
 
 
@@ -189,6 +192,8 @@ def hf_row(reader: ShardReader, row: int, futures: Futures | None = None) -> dic
                       "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step,
                                     "cause": o.cause, "evidence": o.evidence} for o in x.outcomes]}
                      for x in (futures.rollouts if futures else ())],
+        "hedged_captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated), "facts": list(c.facts)}
+                            for c in (futures.captions if futures else ())],
     })
     return out
 

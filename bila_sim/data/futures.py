@@ -17,6 +17,7 @@ the workers nor the backend. ``futures/manifest.json`` indexes the files and is 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -29,14 +30,16 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from bila_sim.config import GeneratorConfig
 from bila_sim.data import pool
 from bila_sim.data.futures_files import FuturesReader, write_futures
 from bila_sim.data.replay import PLAN_FIELDS, made_with, rollout_outcomes, settled_scene, stored_plan
 from bila_sim.data.schema import FUTURES, FUTURES_FORMAT, MANIFEST, SCHEMA_VERSION
 from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader, sha256_file
-from bila_sim.episode.futures import Futures, rollout_noise, run_rollout
+from bila_sim.episode.futures import FUTURES_KEY, Futures, rollout_noise, run_rollout
 from bila_sim.errors import ConfigError
 from bila_sim.files import write_bytes, write_text
+from bila_sim.language import describe
 
 
 def selected_episodes(data: DatasetDir, selections: Iterable[str]) -> set[int]:
@@ -72,6 +75,10 @@ def wanted_rollouts(data: DatasetDir, rollouts: int | None, selections: Iterable
         for k in (*parts.get("val", ()), *parts.get("test", ())):
             wanted[k] = max(wanted[k], count)
     return dict(sorted(wanted.items()))
+
+
+CAPTIONS_KEY = 1 << 20
+"""Last spawn key of the hedged references' generator, beyond every rollout number (at most 257)."""
 
 
 # ---- making the futures of one shard ----------------------------------------------------------------------
@@ -115,8 +122,11 @@ def make_futures(job: _Job, tick: Callable[[int], None] | None = None) -> tuple[
             kept = have[row].rollouts if have is not None else ()
             todo = range(len(kept), job.wanted[row])
             rollouts = list(kept)
+            if not job.wanted[row]:
+                out.append(Futures(index, ()))
+                continue
+            fields = reader.read(row, (*PLAN_FIELDS, "initial_qpos", "outcomes", "things", "destination"))
             if len(todo):
-                fields = reader.read(row, (*PLAN_FIELDS, "initial_qpos", "outcomes"))
                 scene, _ = settled_scene(job.seed, index, config, fields["initial_qpos"])
                 try:
                     plan = stored_plan(SimpleNamespace(**fields))
@@ -136,11 +146,27 @@ def make_futures(job: _Job, tick: Callable[[int], None] | None = None) -> tuple[
                 stats.rollouts += len(todo)
                 stats.rejected = dict(Counter(stats.rejected) + Counter(r.status for r in rollouts[len(kept):]
                                                                         if not r.ok))
-            out.append(Futures(index, tuple(rollouts)))
+            out.append(hedged(Futures(index, tuple(rollouts)), fields, job.seed, config))
     stats.episodes = len(out)
     attrs = {"format": FUTURES_FORMAT, "schema_version": SCHEMA_VERSION, "seed": job.seed, "shard": job.shard,
              "shard_sha256": job.shard_sha256, "futures": json.dumps(config.futures.__dict__, sort_keys=True)}
     return out, attrs, stats
+
+
+def hedged(futures: Futures, fields: dict, seed: int, config: GeneratorConfig) -> Futures:
+    """``futures`` with its hedged references (`Futures.captions`): the stored outcomes told with the bands
+    of the rollouts' probabilities, drawn from `caption_rng`; none without noisy rollouts."""
+    if not futures.noisy:
+        return futures
+    captions = describe(list(fields["outcomes"]), fields["things"], fields["destination"],
+                        int(fields["placement_surface"]), caption_rng(seed, futures.index),
+                        config.dataset.captions_per_episode, likelihood=futures.probabilities)
+    return dataclasses.replace(futures, captions=tuple(captions))
+
+
+def caption_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of episode ``index``'s hedged references: a spawn key no rollout uses."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, FUTURES_KEY, CAPTIONS_KEY)))
 
 
 def _reusable(path: Path, job: _Job) -> list[Futures] | None:

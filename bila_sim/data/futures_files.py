@@ -19,6 +19,7 @@ from bila_sim.episode.futures import Futures, Rollout
 from bila_sim.errors import DatasetError
 from bila_sim.facts import Outcome, is_collision
 from bila_sim.files import replacing
+from bila_sim.language import Caption
 
 
 def encode_futures(futures: Futures) -> tuple[dict[str, object], dict[str, dict[str, list]]]:
@@ -38,7 +39,10 @@ def encode_futures(futures: Futures) -> tuple[dict[str, object], dict[str, dict[
     probs = futures.probabilities
     tables = {"rollouts": rollouts, "outcomes": outcomes,
               "probabilities": {"kind": [k for k, _, _ in probs], "subject": [s for _, s, _ in probs],
-                                "object": [o for _, _, o in probs], "p": list(probs.values())}}
+                                "object": [o for _, _, o in probs], "p": list(probs.values())},
+              "captions": {"lang": [c.lang for c in futures.captions], "text": [c.text for c in futures.captions],
+                           "stated": [tuple(c.stated) for c in futures.captions],
+                           "facts": [tuple(c.facts) for c in futures.captions]}}
     return {"index": futures.index, "stable": futures.stable}, tables
 
 
@@ -106,4 +110,7 @@ def decode_futures(scalars: dict[str, object], tables: dict[str, dict[str, list]
                              int(steps))
                      for r, noise, status, steps in zip(ro["rollout"], ro["noise"], ro["status"], ro["steps"],
                                                         strict=True))
-    return Futures(int(scalars["index"]), rollouts)
+    caps = tables["captions"]
+    captions = tuple(Caption(lang, text, tuple(stated), tuple(facts)) for lang, text, stated, facts in
+                     zip(caps["lang"], caps["text"], caps["stated"], caps["facts"], strict=True))
+    return Futures(int(scalars["index"]), rollouts, captions)

@@ -21,9 +21,8 @@ from pathlib import Path
 import cv2
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
-from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, ShardReader
+from bila_sim.data.shards import DatasetError, EpisodeRecord
 from bila_sim.facts import (
     DESTINATION_ID,
     FIRST_OBSTACLE_ID,
@@ -584,16 +583,3 @@ class Report:
         self.unstated += len(missing)
         for lang, fact in missing:
             self._note(Finding(record.index, lang, "", fact, "unstated", "stated by no caption of the language"))
-
-
-def independent_check(data_dir: str | Path, examples: int = 3, progress: bool = True) -> Report:
-    """Check every caption of the dataset in ``data_dir`` with the checker's own definitions."""
-    data = DatasetDir(data_dir)
-    report = Report(data.path, examples)
-    with tqdm(total=data.manifest["episodes"], unit="episode", desc="independent check", disable=not progress) as bar:
-        for shard in data.manifest["shards"]:
-            with ShardReader(data.path / shard["file"]) as reader:
-                for row in range(len(reader)):
-                    report.add(Episode(reader.record(row)))
-                    bar.update()
-    return report

@@ -3,7 +3,7 @@
 A caption written from a future's likelihood (`bila_sim.language.grammar.describe` with
 ``likelihood=``) says each outcome with a band (``band(likely;F)``; an outcome, ``safe`` or
 ``clear`` fact without one is said as certain). The grammar bands a fact by the probabilities
-the futures store (`bila_sim.episode.futures.Futures.probabilities`: p(touched O) for any hit of
+the futures store (`bila_sim.episode.futures.Futures.probabilities`: p(hit, S, O) for S hitting
 O); this module counts again, from the rollouts' stored outcome lists and with its own reading
 of each fact, in how many of an episode's noisy rollouts (those whose physics was accepted) the
 fact holds, and puts the share in its own statement of the bands (`BANDS`). It imports none of
@@ -13,10 +13,9 @@ sets both side by side.
 
 What holds in a rollout:
 
-* ``hit(S,O)``, ``knocks(S,O)``: an outcome of that kind by a denoted S on a denoted O. The
-  grammar's band is that of O being touched by anything, so a band right only for that (the hand
-  is said to hit the cup, the target touches it too) is *doubtful*; the interaction must also be
-  a stored outcome (as for every caption), since the rollouts cannot say who touched O;
+* ``hit(S,O)``, ``knocks(S,O)``: an outcome of that kind by a denoted S on a denoted O; the
+  interaction must also be a stored outcome (as for every caption: a hedged caption tells only
+  the stored interactions);
 * ``lands_on(T,O)``, ``tips_over(X)`` ...: an outcome of that kind (and subject, and object); it
   need not be stored (a hedged caption also tells what the stored rollout missed);
 * ``safe(T)``: no hit and no lands_on outcome; ``clear(T,O)``: no hit, knocks or lands_on of O.
@@ -24,10 +23,14 @@ What holds in a rollout:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
-from bila_sim.data.independent import DOUBTFUL, FALSE, TRUE, Episode, Judged, Report, best, worst
-from bila_sim.data.shards import EpisodeRecord
+from tqdm import tqdm
+
+from bila_sim.data.independent import FALSE, TRUE, Episode, Judged, Report, best, worst
+from bila_sim.data.shards import DatasetDir, EpisodeRecord, ShardReader
 from bila_sim.facts import INTERACTIONS, STATES, Outcome
 from bila_sim.language.fact_strings import split_band_fact, split_fact
 
@@ -36,7 +39,7 @@ BANDS = (("certain", 0.9), ("likely", 0.6), ("possible", 0.3))
 HEDGED_KINDS = (*INTERACTIONS, *STATES, "safe", "clear")
 """Fact kinds a hedged caption says with a band (certain when it has no band fact)."""
 _STORED_TOO = ("hit", "knocks", "safe", "clear")
-"""Banded kinds whose plain fact must hold of the stored episode too (the rollouts cannot say who touched)."""
+"""Banded kinds whose plain fact must hold of the stored episode too (a caption tells only stored interactions)."""
 
 Holds = Callable[[tuple[Outcome, ...]], bool]
 
@@ -65,38 +68,34 @@ class HedgedEpisode(Episode):
         measured = f"{k} of {n} rollouts ({band(k / n) or 'unsaid'})"
         return worst(Judged(TRUE if band(k / n) == said else FALSE, measured), naming)
 
-    def _choices(self, kind: str, args: list[str]) -> list[tuple[Holds, Holds | None, Judged]]:
-        """For each choice of denoted instances: (whether the fact holds in a rollout, the grammar's
-        looser reading of a hit or knock, how true the naming is)."""
+    def _choices(self, kind: str, args: list[str]) -> list[tuple[Holds, Judged]]:
+        """For each choice of denoted instances: whether the fact holds in a rollout, and how true the
+        naming is."""
         if kind in STATES and len(args) == 1:
-            return [(lambda oc, s=s: any(o.kind == kind and o.subject == s for o in oc), None, d)
+            return [(lambda oc, s=s: any(o.kind == kind and o.subject == s for o in oc), d)
                     for s, d in self.denote(args[0]).items()]
         if kind in INTERACTIONS and len(args) == 2:
             pairs = [(s, o, worst(ds, do)) for s, ds in self.denote(args[0]).items()
                      for o, do in self.denote(args[1]).items()]
-            return [(lambda oc, s=s, t=t: any(o.kind == kind and o.subject == s and o.object == t for o in oc),
-                     None if kind == "lands_on" else (lambda oc, t=t: any(
-                         o.kind in INTERACTIONS and o.object == t for o in oc)), d) for s, t, d in pairs]
+            return [(lambda oc, s=s, t=t: any(o.kind == kind and o.subject == s and o.object == t for o in oc), d)
+                    for s, t, d in pairs]
         if kind == "safe" and len(args) == 1:
-            return [(lambda oc: not any(o.kind in ("hit", "lands_on") for o in oc), None, self.denoted(args[0]))]
+            return [(lambda oc: not any(o.kind in ("hit", "lands_on") for o in oc), self.denoted(args[0]))]
         if kind == "clear" and len(args) == 2:
-            return [(lambda oc, t=t: not any(o.kind in INTERACTIONS and o.object == t for o in oc), None, d)
+            return [(lambda oc, t=t: not any(o.kind in INTERACTIONS and o.object == t for o in oc), d)
                     for t, d in self.denote(args[1]).items()]
         return []
 
     def banded(self, said: str, fact: str) -> Judged:
         """How true it is that ``fact`` has band ``said`` over the rollouts: true when the share of
-        rollouts where it holds is in the band; doubtful when only the grammar's reading of a hit or
-        knock (its object touched by anything) is; false otherwise, or without rollouts."""
+        rollouts where it holds is in the band; false otherwise, or without rollouts."""
         if not self.samples:
             return Judged(FALSE, "no noisy rollouts stored")
         if said not in {name for name, _ in BANDS}:
             return Judged(FALSE, f"unknown band {said!r}")
         judged = []
-        for holds, loose, naming in self._choices(*split_fact(fact)):
+        for holds, naming in self._choices(*split_fact(fact)):
             strict = self._share(holds, said, naming)
-            if strict.verdict == FALSE and loose is not None and self._share(loose, said, naming).verdict == TRUE:
-                strict = Judged(DOUBTFUL, f"{strict.measured}, but its object is touched in the band")
             judged.append(strict)
         return best(judged, f"{fact} names nothing in the scene")
 
@@ -124,3 +123,27 @@ def add_hedged(report: Report, episode: HedgedEpisode, captions: Sequence) -> No
     ``episode`` into ``report`` (kind ``band`` for the band facts)."""
     for caption in captions:
         report.tally(episode.record.index, caption.lang, caption.text, episode.check_hedged(caption.facts))
+
+
+def independent_check(data_dir: str | Path, examples: int = 3, progress: bool = True) -> Report:
+    """Check every caption of the dataset in ``data_dir`` with the checker's own definitions: each episode's
+    stored captions (`Episode`) and, where it has futures, its hedged references (`HedgedEpisode`)."""
+    data = DatasetDir(data_dir)
+    report = Report(data.path, examples)
+    with tqdm(total=data.manifest["episodes"], unit="episode", desc="independent check", disable=not progress) as bar:
+        for shard in data.manifest["shards"]:
+            futures = data.futures_reader(shard["file"])
+            with ShardReader(data.path / shard["file"]) as reader:
+                for row in range(len(reader)):
+                    record = reader.record(row)
+                    future = futures.episode(row) if futures is not None else None
+                    if future is None or not future.captions:
+                        report.add(Episode(record))
+                    else:
+                        episode = HedgedEpisode(dataclasses.replace(record, futures=future))
+                        report.add(episode)
+                        add_hedged(report, episode, future.captions)
+                    bar.update()
+            if futures is not None:
+                futures.close()
+    return report

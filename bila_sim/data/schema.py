@@ -76,11 +76,13 @@ FUTURE_TABLES = {
     "outcomes": {"rollout": "int16", "kind": "str", "subject": "int16", "object": "int16", "step": "int32",
                  "cause": "int16", "evidence": "int16"},
     "probabilities": {"kind": "str", "subject": "int16", "object": "int16", "p": "float32"},
+    "captions": {"lang": "str", "text": "str", "stated": "vlen_int16", "facts": "str_list"},
 }
 """Per episode: its rollouts (0 the nominal plan; ``noise`` = dx, dy in m, dyaw in rad, d release
 height in m; ``status`` "ok" or why the physics was rejected), their outcomes (each row naming its
 rollout) and the probability of every fact that holds in some noisy rollout
-(`bila_sim.episode.futures.PROBABILITY_KINDS`; p(collision) always)."""
+(`bila_sim.episode.futures.PROBABILITY_KINDS`; p(collision) always), and the hedged references that
+say what the rollouts make likely (as a shard's ``captions``, with ``band(...)`` facts)."""
 
 MANIFEST = "manifest.json"
 SPLITS = "splits.json"

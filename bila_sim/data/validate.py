@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,7 @@ from bila_sim.data.shards import (
 from bila_sim.data.splits import COLLISION_ONLY, PARTS, PIPELINES, leaks
 from bila_sim.episode.futures import Futures, FuturesOptions, rollout_noise
 from bila_sim.facts import TARGET_ID, is_collision
+from bila_sim.language import Caption, codes
 from bila_sim.language.parse import CaptionParseError, caption_facts
 from bila_sim.language.truth import false_facts
 
@@ -124,7 +126,8 @@ def check_futures(data: DatasetDir) -> list[str]:
     except (OSError, json.JSONDecodeError):
         raise DatasetError(f"{folder / MANIFEST} is missing or unreadable: the futures run was interrupted; "
                            f"re-run `bila-sim futures {data.path}`") from None
-    options = made_with(data).futures
+    config = made_with(data)
+    options, captions = config.futures, config.dataset.captions_per_episode
     shards = {s["file"]: s for s in data.manifest["shards"]}
     with_futures = noisy = stable = 0
     for entry in index["files"]:
@@ -134,15 +137,20 @@ def check_futures(data: DatasetDir) -> list[str]:
             raise DatasetError(f"{entry['file']}: missing, or its sha256 differs from {FUTURES}/{MANIFEST}; delete it "
                                f"and re-run `bila-sim futures {data.path}`")
         with ShardReader(data.path / name) as shard:
-            indices, outcomes = shard.column("index").tolist(), shard.episode_rows("outcomes")
+            indices, destination, board = (shard.column(c) for c in ("index", "destination", "placement_surface"))
+            indices = indices.tolist()
+            tables = {table: shard.episode_rows(table) for table in ("outcomes", "instances")}
         reader = data.futures_reader(name)
         assert reader is not None and name in shards
         with reader:
             stored, episodes = reader.stored(), reader.all()
         if [f.index for f in episodes] != indices:
             raise DatasetError(f"{entry['file']}: its rows are not the episodes of {name}; re-run `bila-sim futures`")
-        for (scalars, tables), futures, rows in zip(stored, episodes, outcomes, strict=True):
-            if fault := _futures_fault(futures, scalars, tables, rows, data.seed, options):
+        for row, ((scalars, stored_tables), futures) in enumerate(zip(stored, episodes, strict=True)):
+            rows = {table: per_episode[row] for table, per_episode in tables.items()}
+            fault = (_futures_fault(futures, scalars, stored_tables, rows["outcomes"], data.seed, options)
+                     or _hedged_fault(futures, rows, str(destination[row]), int(board[row]), captions))
+            if fault:
                 raise DatasetError(f"{entry['file']}: episode {futures.index}: {fault}; delete the file and re-run "
                                    f"`bila-sim futures {data.path}`")
             if futures.rollouts:
@@ -153,7 +161,18 @@ def check_futures(data: DatasetDir) -> list[str]:
         raise DatasetError(f"{FUTURES}/{MANIFEST}: its counts differ from the files'; re-run `bila-sim futures`")
     return [f"futures: {with_futures} episodes, {noisy} noisy rollouts ({options.position_sd * 1000:g} mm, "
             f"{options.yaw_sd:g} degrees, release {options.release_sd * 1000:g} mm); the nominal rollout reproduces "
-            f"the stored outcome in all {with_futures}; probabilities and stability consistent; {stable} stable"]
+            f"the stored outcome in all {with_futures}; probabilities, stability and hedged captions true; "
+            f"{stable} stable"]
+
+
+def _hedged_fault(futures: Futures, rows: dict[str, dict[str, list]], destination: str, board: int,
+                  per_language: int) -> str | None:
+    """The first fault of one episode's hedged references, or None: ``per_language`` per language when it
+    has noisy rollouts (none otherwise), each true of the episode and the rollouts' probabilities."""
+    wanted = per_language * len(codes()) if futures.noisy else 0
+    if len(futures.captions) != wanted:
+        return f"it has {len(futures.captions)} hedged captions, {wanted} expected"
+    return caption_fault(futures.captions, rows, destination, board, futures.probabilities) if wanted else None
 
 
 def _futures_fault(futures: Futures, scalars: dict, tables: dict, outcome_rows: dict, seed: int,
@@ -239,20 +258,28 @@ def check_tables(rows: dict[str, dict[str, list]]) -> str | None:
 
 
 def check_captions(rows: dict[str, dict[str, list]], destination: str, board: int) -> str | None:
-    """The first caption of one episode that is not verifiably true, or None: its text must parse
-    back to exactly its stored facts (`caption_facts`), and each fact must hold of the episode
-    (`false_facts`: the outcomes, the head camera's things, the destination and ``board``)."""
+    """The first caption of one episode that is not verifiably true, or None (`caption_fault`)."""
+    return caption_fault(decode_rows("captions", rows), rows, destination, board)
+
+
+def caption_fault(captions: Sequence[Caption], rows: dict[str, dict[str, list]], destination: str, board: int,
+                  likelihood: Mapping[tuple[str, int, int], float] | None = None) -> str | None:
+    """The first of ``captions`` that is not verifiably true of the episode of ``rows``, or None: its text must
+    parse back to exactly its stored facts (`caption_facts`), and each fact must hold of the episode
+    (`false_facts`: the outcomes, the head camera's things, the destination and ``board``; with a
+    ``likelihood``, a hedged caption's bands too)."""
     outcomes, things = decode_rows("outcomes", rows), decode_rows("things", rows)
-    for k, caption in enumerate(decode_rows("captions", rows)):
+    what = "caption" if likelihood is None else "hedged caption"
+    for k, caption in enumerate(captions):
         try:
             parsed = caption_facts(caption.text, caption.lang)
         except CaptionParseError as error:
-            return f"caption {k} ({caption.text!r}) does not parse: {error}"
+            return f"{what} {k} ({caption.text!r}) does not parse: {error}"
         if parsed != caption.facts:
-            return (f"caption {k} ({caption.text!r}) reads as {sorted(set(parsed) ^ set(caption.facts))} "
+            return (f"{what} {k} ({caption.text!r}) reads as {sorted(set(parsed) ^ set(caption.facts))} "
                     "differently from its stored facts")
-        if wrong := false_facts(caption.facts, outcomes, things, destination, board):
-            return f"caption {k} ({caption.text!r}) states what did not happen: {', '.join(wrong)}"
+        if wrong := false_facts(caption.facts, outcomes, things, destination, board, likelihood):
+            return f"{what} {k} ({caption.text!r}) states what did not happen: {', '.join(wrong)}"
     return None
 
 

@@ -37,6 +37,7 @@ from bila_sim.facts import (
     primary_interaction,
     touched_obstacles,
 )
+from bila_sim.language import Caption
 
 FUTURES_KEY = 29_029
 """Middle spawn key of every rollout's SeedSequence, distinct from the episode's own (k,)."""
@@ -140,6 +141,14 @@ class FutureFacts:
     """The obstacle of the primary interaction (the one every caption names); -1 when none."""
     consequences: frozenset[tuple[str, int, int]]
     """(kind, subject, object) of every change of state and landing; object -1 for states."""
+    interactions: frozenset[tuple[str, int, int]] = frozenset()
+    """(kind, subject, object) of every hit and knock: who touches what, which a caption's hit says."""
+
+    @property
+    def key(self) -> tuple:
+        """What `stable` compares: the collision label, the touched obstacles, the primary obstacle and the
+        consequence set (not who touched what)."""
+        return self.collision, self.touched, self.primary, self.consequences
 
 
 def future_facts(outcomes: Sequence[Outcome]) -> FutureFacts:
@@ -148,17 +157,19 @@ def future_facts(outcomes: Sequence[Outcome]) -> FutureFacts:
     return FutureFacts(is_collision(outcomes), frozenset(touched_obstacles(outcomes)),
                        outcomes[primary].object if primary is not None else -1,
                        frozenset((o.kind, o.subject, o.object if o.kind == "lands_on" else -1)
-                                 for o in outcomes if o.kind in CONSEQUENCE_KINDS))
+                                 for o in outcomes if o.kind in CONSEQUENCE_KINDS),
+                       frozenset((o.kind, o.subject, o.object) for o in outcomes if o.kind in ("hit", "knocks")))
 
 
-PROBABILITY_KINDS = ("collision", "touched", "primary", *CONSEQUENCE_KINDS)
+PROBABILITY_KINDS = ("collision", "touched", "primary", "hit", "knocks", *CONSEQUENCE_KINDS)
 """The kinds of probability a future stores: p(collision) (subject and object -1), p(touched)
-and p(primary) of each obstacle (subject the obstacle), p(subject, kind[, object])."""
+and p(primary) of each obstacle (subject the obstacle), p(hit) of each agent and obstacle and
+p(knocks) of each pair of obstacles (subject, object), p(subject, kind[, object]) of the consequences."""
 
 
 def fact_keys(facts: FutureFacts) -> set[tuple[str, int, int]]:
     """Every (kind, subject, object) fact of `PROBABILITY_KINDS` that holds in one rollout."""
-    keys = {("touched", i, -1) for i in facts.touched} | set(facts.consequences)
+    keys = {("touched", i, -1) for i in facts.touched} | set(facts.consequences) | set(facts.interactions)
     if facts.collision:
         keys.add(("collision", -1, -1))
     if facts.primary >= FIRST_OBSTACLE_ID:
@@ -179,18 +190,21 @@ def probabilities(rollouts: Iterable[FutureFacts]) -> dict[tuple[str, int, int],
 
 def stable(nominal: FutureFacts, rollouts: Iterable[FutureFacts]) -> bool:
     """Whether every rollout has the nominal's facts: the same collision label, touched obstacles,
-    primary obstacle and consequence set (the future does not hinge on the noise)."""
-    return all(f == nominal for f in rollouts)
+    primary obstacle and consequence set (the future does not hinge on the noise; `FutureFacts.key`)."""
+    return all(f.key == nominal.key for f in rollouts)
 
 
 @dataclass(frozen=True, eq=False)
 class Futures:
     """Every rollout of one episode (rollout 0 the nominal plan, then the noisy ones in order) and what
-    they make likely: `probabilities` over the noisy rollouts whose physics was accepted, and whether
-    all of those have the nominal's facts (`stable`)."""
+    they make likely: `probabilities` over the noisy rollouts whose physics was accepted, whether all of
+    those have the nominal's facts (`stable`), and the hedged references that say so (`captions`)."""
 
     index: int
     rollouts: tuple[Rollout, ...]
+    captions: tuple[Caption, ...] = ()
+    """The references that say what the rollouts make likely, each outcome with its probability's band
+    (`bila_sim.language.grammar.describe` with ``likelihood=`` `probabilities`); none without noisy rollouts."""
 
     @property
     def noisy(self) -> tuple[Rollout, ...]:

@@ -12,7 +12,7 @@ likelihood (the nominal captions, which describe the one stored rollout) nothing
 What each fact's probability is, in the likelihood's keys ((kind, subject, object) as the
 futures store them):
 
-* a hit or a knock of obstacle O: p(``touched``, O, -1), that something touches O;
+* S hitting or knocking O: p(``hit`` or ``knocks``, S, O), that S itself touches O;
 * the target landing on O: p(``lands_on``, target, O);
 * a change of state of X: p(kind, X, -1);
 * a safe placement: 1 - p(``collision``, -1, -1); O left untouched: 1 - p(``touched``, O, -1).
@@ -80,10 +80,8 @@ def check_likelihood(likelihood: Likelihood) -> None:
 
 def outcome_key(kind: str, subject: int, obj: int) -> tuple[str, int, int]:
     """The likelihood key of an outcome of ``kind`` (see the module docstring)."""
-    if kind in ("hit", "knocks"):
-        return "touched", obj, -1
-    if kind == "lands_on":
-        return "lands_on", subject, obj
+    if kind in ("hit", "knocks", "lands_on"):
+        return kind, subject, obj
     if kind in STATES:
         return kind, subject, -1
     raise ConfigError(f"no probability of an outcome of kind {kind!r}: hit, knocks, {', '.join(CONSEQUENCE_KINDS)}")

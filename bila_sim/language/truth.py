@@ -18,8 +18,8 @@ A caption written from a likelihood (`bila_sim.language.bands`) is checked with 
 likelihood: each ``band(B;F)`` fact against the probability of F, and each outcome, ``safe``
 or ``clear`` fact said without one as certain (p >= 0.9). What the likelihood measures of an
 outcome is checked against it alone: a change of state of X and the target landing on O need
-not be in the stored outcomes; a hit or knock of O must be one (the likelihood knows only that
-O is touched, not by what), with its p(touched O) in the band.
+not be in the stored outcomes; a hit or knock of O by S must be one (a caption tells only the
+stored interactions), with its p(hit or knocks, S, O) in the band.
 """
 
 from __future__ import annotations
@@ -211,7 +211,8 @@ def _probabilities(e: _Episode, fact: str, likelihood: Likelihood) -> list[float
     try:
         if kind in ("hit", "knocks"):
             stored = _denoted_outcomes(e, fact)
-            return [likelihood.get(outcome_key(kind, -1, e.outcomes[i].object), 0.0) for i in stored]
+            return [likelihood.get(outcome_key(kind, e.outcomes[i].subject, e.outcomes[i].object), 0.0)
+                    for i in stored]
         if kind == "lands_on" and len(args) == 2:
             return [likelihood.get(outcome_key(kind, s, o), 0.0) for s in e.denote(args[0]) for o in e.denote(args[1])]
         if kind in STATES and len(args) == 1:

@@ -67,6 +67,8 @@ def _assert_row_is_record(row: dict, record) -> None:
     assert [(x["rollout"], x["status"], [(o["kind"], o["subject"], o["object"], o["step"]) for o in x["outcomes"]])
             for x in row["rollouts"]] == \
         [(x.index, x.status, [(o.kind, o.subject, o.object, o.step) for o in x.outcomes]) for x in f.rollouts]
+    assert [(c["lang"], c["text"], tuple(c["facts"])) for c in row["hedged_captions"]] == \
+        [(c.lang, c.text, c.facts) for c in f.captions]
     assert np.array_equal(np.array([x["noise"] for x in row["rollouts"]], np.float32),
                           np.array([x.noise for x in f.rollouts], np.float32))
 

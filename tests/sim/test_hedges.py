@@ -38,7 +38,7 @@ BAND_OF = {0.3: "possible", 0.45: "possible", 0.6: "likely", 0.75: "likely", 0.9
 
 def likelihood(touched: float, tips: float, collision: float | None = None) -> dict[tuple[str, int, int], float]:
     return {("collision", -1, -1): max(touched, collision or 0.0), ("touched", 5, -1): touched,
-            ("tips_over", 5, -1): tips}
+            ("hit", TARGET_ID, 5): touched, ("tips_over", 5, -1): tips}
 
 
 def hedged(outcomes, likelihood_, seeds: int = 12, things=THINGS, destination: str = "desk"):
@@ -150,7 +150,7 @@ def test_below_0_3_an_outcome_and_what_it_caused_are_unsaid():
         assert not {HIT, TIPPED} & {bare(f) for f in c.facts} and c.stated == (), c.text
         assert {f.partition("(")[0] for f in c.facts} <= {"place", "colour", "material", "size"}, c.text
     two_hits = [Outcome("hit", TARGET_ID, 5, 10, -1), Outcome("hit", 2, 6, 12, -1)]
-    hits = {("collision", -1, -1): 1.0, ("touched", 5, -1): 0.2, ("touched", 6, -1): 1.0}
+    hits = {("collision", -1, -1): 1.0, ("hit", TARGET_ID, 5): 0.2, ("hit", 2, 6): 1.0}
     captions = hedged(two_hits, hits)
     assert all(HIT not in c.facts and "hit(hand,book)" in {bare(f) for f in c.facts} for c in captions)
 
@@ -218,7 +218,7 @@ def with_futures(tiny_data: Path, tmp_path_factory) -> DatasetDir:
 
 
 def _hedged_episodes(data: DatasetDir):
-    """(record, its hedged captions) of every episode with noisy rollouts."""
+    """(record, its stored hedged captions) of every episode with noisy rollouts."""
     for shard in data.manifest["shards"]:
         for k in range(shard["first_index"], shard["first_index"] + shard["attempts"]):
             try:
@@ -227,10 +227,9 @@ def _hedged_episodes(data: DatasetDir):
                 assert "rejected" in str(error)
                 continue
             if record.futures is None or not record.futures.noisy:
+                assert record.futures is None or not record.futures.captions
                 continue
-            rng = np.random.default_rng(np.random.SeedSequence(data.seed, spawn_key=(k, 1)))
-            yield record, describe(list(record.outcomes), record.things, record.destination,
-                                   record.placement_surface, rng, likelihood=record.futures.probabilities)
+            yield record, record.futures.captions  # as `bila-sim futures` stored them
 
 
 def test_the_independent_check_agrees_on_real_futures(with_futures: DatasetDir):

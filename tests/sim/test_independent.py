@@ -19,7 +19,8 @@ import pytest
 
 import bila_sim.data.independent as independent
 from bila_sim.cli import main
-from bila_sim.data.independent import FALSE, TRUE, Episode, independent_check, polygon_gap, unstated_majors
+from bila_sim.data.independent import FALSE, TRUE, Episode, polygon_gap, unstated_majors
+from bila_sim.data.independent_hedges import independent_check
 from bila_sim.data.shards import DatasetDir, EpisodeRecord
 from bila_sim.facts import FIRST_OBSTACLE_ID, FOREARM_ID, HAND_ID, INTERACTIONS, STATES, ContactEvent, Outcome
 from bila_sim.world.catalog import DESTINATIONS
