@@ -96,9 +96,13 @@ def test_footprint_gaps_and_the_open_sides_of_every_furniture():
 
 def test_the_report_is_well_formed(tiny_data: Path, episodes: list[Episode]):
     report = independent_check(tiny_data, examples=2, progress=False)
-    assert report.episodes == DatasetDir(tiny_data).manifest["episodes"] == len(episodes)
-    assert report.captions == sum(len(e.record.captions) for e in episodes)
-    facts = Counter(f.partition("(")[0] for e in episodes for c in e.record.captions for f in c.facts)
+    data = DatasetDir(tiny_data)
+    assert report.episodes == data.manifest["episodes"] == len(episodes)
+    hedged = [c for e in episodes if (f := data.futures(e.record.index)) is not None for c in f.captions]
+    assert hedged  # the tiny dataset has futures: their hedged references are checked too
+    captions = [c for e in episodes for c in e.record.captions] + hedged
+    assert report.captions == len(captions)
+    facts = Counter(f.partition("(")[0] for c in captions for f in c.facts)
     assert {k: t.claims for k, t in report.tallies.items()} == dict(facts)
     for t in report.tallies.values():
         assert t.claims == t.true + t.doubtful + t.false + t.unchecked
