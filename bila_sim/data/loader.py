@@ -46,13 +46,14 @@ ARRAY_FIELDS = tuple(FIXED)
 """placement (x, y, z, yaw), placement_pixel (u, v), head/target intrinsics (3, 3) and
 extrinsics (4, 4): fixed-shape arrays."""
 VARIABLE_FIELDS = ("initial_qpos", "instances", "things", "events", "outcomes", "captions", "captions_en",
-                   "captions_ja", "futures")
+                   "captions_ja", "hedged_captions_en", "hedged_captions_ja", "futures")
 """Fields whose length varies by episode: `InstanceRecord`, `Thing` (target and obstacles),
 `ContactEvent`, `Outcome` and `Caption` tuples, the caption texts of one language, the
 settled state."""
-FUTURE_FIELDS = ("p_collision", "futures")
+FUTURE_FIELDS = ("p_collision", "hedged_captions_en", "hedged_captions_ja", "futures")
 """From the futures files (``bila-sim futures``): p(collision) over the noisy rollouts (float, NaN for an
-episode without futures) and the `bila_sim.episode.futures.Futures` (None without)."""
+episode without futures), the hedged references of one language (texts; empty without) and the
+`bila_sim.episode.futures.Futures` (None without)."""
 FIELDS = tuple(dict.fromkeys((*IMAGE_FIELDS, *SCALAR_FIELDS, *STRING_FIELDS, *ARRAY_FIELDS, *VARIABLE_FIELDS,
                               *FUTURE_FIELDS)))
 """Every field an `EpisodeDataset` can return, by the `EpisodeRecord` attribute it matches."""
@@ -144,7 +145,9 @@ class EpisodeDataset:
         item = read_fields(self._reader(file), row, [f for f in self.fields if f not in FUTURE_FIELDS])
         if any(f in FUTURE_FIELDS for f in self.fields):
             futures = self._futures_of(file, row)
-            values = {"futures": futures, "p_collision": futures.p("collision") if futures else math.nan}
+            values = {"futures": futures, "p_collision": futures.p("collision") if futures else math.nan,
+                      **{f"hedged_captions_{lang}": [c.text for c in futures.captions if c.lang == lang] if futures
+                         else [] for lang in ("en", "ja")}}
             item = {name: item[name] if name in item else values[name] for name in self.fields}
         return self.transform(item) if self.transform is not None else item
 

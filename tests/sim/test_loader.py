@@ -29,6 +29,8 @@ def _expected(record, name: str):
         return record.futures.p("collision") if record.futures else float("nan")
     if name == "futures":
         return _rollouts(record.futures)
+    if name.startswith("hedged_captions_"):
+        return [c.text for c in record.futures.captions if c.lang == name[-2:]] if record.futures else []
     return getattr(record, name)
 
 
