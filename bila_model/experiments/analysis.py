@@ -39,7 +39,7 @@ from pathlib import Path
 
 from bila_model.metrics import COLLISION_KINDS, MAJOR_STATES, GroundTruth, predicted_kinds
 from bila_sim import ConfigError, DatasetDir, DatasetError
-from bila_sim.data import ShardReader, evaluation_names, read_metrics, read_predictions
+from bila_sim.data import evaluation_names, read_metrics, read_predictions
 from bila_sim.facts import FIRST_OBSTACLE_ID, INTERACTIONS, OUTCOME_VERBS, STATES, TARGET_ID, Outcome, is_collision
 from bila_sim.language import display_name, involved_objects, primary_object, required
 from bila_sim.language import get as get_language
@@ -113,13 +113,8 @@ def load_ground_truth(data_dir: str | Path, episodes: Sequence[int]) -> dict[int
     data = DatasetDir(data_dir)
     wanted = {int(k) for k in episodes}
     truth: dict[int, GroundTruth] = {}
-    for shard in data.manifest["shards"]:
-        with ShardReader(data.path / shard["file"]) as reader:
-            index, collision = reader.column("index"), reader.column("collision")
-            for row, k in enumerate(index.tolist()):
-                if k in wanted:
-                    names = {i.id: i.name for i in reader.instances(row)}
-                    truth[k] = GroundTruth(list(reader.outcomes(row)), names, bool(collision[row]))
+    for k, f in data.read_episodes(wanted, ("instances", "outcomes", "collision")):
+        truth[k] = GroundTruth(list(f["outcomes"]), {i.id: i.name for i in f["instances"]}, bool(f["collision"]))
     missing = sorted(wanted - set(truth))
     if missing:
         raise DatasetError(f"episodes {missing[:3]} are not in {data.path}; pass the dataset the run was evaluated on")

@@ -33,7 +33,6 @@ from tqdm import tqdm
 from bila_model.inputs import OBSTACLE_TYPES, image_tensors, load_arrays
 from bila_model.runs import load_cam
 from bila_sim import ConfigError, DatasetDir
-from bila_sim.data import ShardReader
 
 CROP = 32
 CROP_PAD = 0.15
@@ -78,20 +77,15 @@ def read_crops(data_dir: str | Path, episodes: Mapping[int, Sequence[int] | None
     data = DatasetDir(data_dir)
     images, index, ids, names = [], [], [], []
     bar = tqdm(total=len(episodes), unit="ep", desc=desc, disable=not progress)
-    for shard in data.manifest["shards"]:
-        with ShardReader(data.path / shard["file"]) as reader:
-            for row, k in enumerate(reader.column("index").tolist()):
-                if k not in episodes:
-                    continue
-                fields = reader.read(row, CROP_FIELDS)
-                wanted = episodes[k]
-                for inst in fields["instances"]:
-                    if inst.role == "obstacle" and inst.box is not None and (wanted is None or inst.id in wanted):
-                        images.append(obstacle_crop(fields["rgb"], fields["segmentation"], inst.id, inst.box))
-                        index.append(k)
-                        ids.append(inst.id)
-                        names.append(inst.name)
-                bar.update(1)
+    for k, fields in data.read_episodes(episodes, CROP_FIELDS):
+        wanted = episodes[k]
+        for inst in fields["instances"]:
+            if inst.role == "obstacle" and inst.box is not None and (wanted is None or inst.id in wanted):
+                images.append(obstacle_crop(fields["rgb"], fields["segmentation"], inst.id, inst.box))
+                index.append(k)
+                ids.append(inst.id)
+                names.append(inst.name)
+        bar.update(1)
     bar.close()
     empty = np.zeros((0, 4, CROP, CROP), np.uint8)
     return Crops(np.stack(images) if images else empty, np.array(index, np.int64), np.array(ids, np.int64), names)

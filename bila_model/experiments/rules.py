@@ -31,7 +31,6 @@ from tqdm import tqdm
 from bila_model.experiments.perceived import obstacle_crop
 from bila_model.experiments.swept import SweptResult, swept_obstacles
 from bila_sim import DatasetDir, Outcome, is_collision
-from bila_sim.data import ShardReader
 from bila_sim.facts import primary_interaction
 
 SWEPT_MARGIN = 0.005
@@ -94,22 +93,16 @@ def read_rules(data_dir: str | Path, indices: Sequence[int], margin: float = SWE
     release = float(data.manifest["config"]["motion"]["release_height"])
     wanted, out = set(indices), {}
     bar = tqdm(total=len(wanted), unit="ep", desc="rules", disable=not progress)
-    for shard in data.manifest["shards"]:
-        with ShardReader(data.path / shard["file"]) as reader:
-            for row, k in enumerate(reader.column("index").tolist()):
-                if k not in wanted:
-                    continue
-                f = reader.read(row, RULE_FIELDS)
-                obstacles = {i.id: i for i in f["instances"] if i.role == "obstacle"}
-                weights = overlap_weights(f["placement_map"], f["segmentation"], list(obstacles))
-                first = first_by_weight(weights)
-                box = obstacles[first].box if first is not None else None
-                crop = obstacle_crop(f["rgb"], f["segmentation"], first, box) if box is not None else None
-                swept = swept_obstacles(f["depth"], f["segmentation"], f["head_intrinsics"], f["head_extrinsics"],
-                                        f["placement"], f["target"], f["destination"], release, margin)
-                out[k] = RuleView(k, f["placement_mode"], weights, swept, {i.id: i.name for i in f["instances"]},
-                                  crop)
-                bar.update(1)
+    for k, f in data.read_episodes(wanted, RULE_FIELDS):
+        obstacles = {i.id: i for i in f["instances"] if i.role == "obstacle"}
+        weights = overlap_weights(f["placement_map"], f["segmentation"], list(obstacles))
+        first = first_by_weight(weights)
+        box = obstacles[first].box if first is not None else None
+        crop = obstacle_crop(f["rgb"], f["segmentation"], first, box) if box is not None else None
+        swept = swept_obstacles(f["depth"], f["segmentation"], f["head_intrinsics"], f["head_extrinsics"],
+                                f["placement"], f["target"], f["destination"], release, margin)
+        out[k] = RuleView(k, f["placement_mode"], weights, swept, {i.id: i.name for i in f["instances"]}, crop)
+        bar.update(1)
     bar.close()
     return out
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -488,6 +488,16 @@ class DatasetDir:
         with ShardReader(path) as reader:
             record = reader.record(row)
         return dataclasses.replace(record, futures=self._futures_at(path, row))
+
+    def read_episodes(self, indices: Iterable[int], names: Sequence[str]) -> Iterator[tuple[int, dict[str, Any]]]:
+        """(index, the named `RECORD_FIELDS` decoded as in `EpisodeRecord`) of each episode of ``indices``
+        that the shards hold, in the shards' order, reading only those fields (`ShardReader.read`)."""
+        wanted = set(indices)
+        for shard in self.manifest["shards"]:
+            with ShardReader(self.path / shard["file"]) as reader:
+                for row, k in enumerate(reader.column("index").tolist()):
+                    if k in wanted:
+                        yield k, reader.read(row, names)
 
     def futures(self, index: int) -> Futures | None:
         """Episode ``index``'s futures (`bila_sim.episode.futures.Futures`); None if it has none."""
