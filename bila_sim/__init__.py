@@ -27,6 +27,7 @@ from bila_sim.data import (  # noqa: E402
     futures,
     generate,
 )
+from bila_sim.data.foresee import Foresight, foresee  # noqa: E402
 from bila_sim.episode import (  # noqa: E402
     Episode,
     Futures,
@@ -82,10 +83,10 @@ from bila_sim.world import (  # noqa: E402
 __all__ = [
     "DESTINATIONS", "DESTINATION_ID", "FIRST_OBSTACLE_ID", "FOREARM_ID", "HAND_ID", "HEAD_CAMERA", "OBJECTS",
     "OUTCOME_KINDS", "ROOMS", "TARGET_ID", "AssetError", "BilaError", "ConfigError", "ContactEvent", "DatasetDir",
-    "DatasetError", "Episode", "EpisodeRecord", "Futures", "FuturesOptions", "GeneratorConfig", "GeometricAttention",
-    "Instance", "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation", "Outcome",
-    "PlacementPolicy", "Plan", "Scene", "SceneOptions", "SceneSamplingError", "Thing", "UnknownNameError",
-    "episode_rng", "futures", "generate", "get_destination", "get_object", "get_room", "instance_boxes",
+    "DatasetError", "Episode", "EpisodeRecord", "Foresight", "Futures", "FuturesOptions", "GeneratorConfig",
+    "GeometricAttention", "Instance", "InstanceRecord", "MissingDependencyError", "MotionOptions", "Observation",
+    "Outcome", "PlacementPolicy", "Plan", "Scene", "SceneOptions", "SceneSamplingError", "Thing", "UnknownNameError",
+    "episode_rng", "foresee", "futures", "generate", "get_destination", "get_object", "get_room", "instance_boxes",
     "is_collision", "load_config", "make_scene", "observation_strip", "obstacles", "run_episode", "sample_scene",
     "scene_things", "targets", "touched_obstacles",
 ]

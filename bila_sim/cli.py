@@ -85,6 +85,29 @@ def _futures(args: argparse.Namespace) -> None:
     print("\n".join(summary.lines()))
 
 
+def _foresee(args: argparse.Namespace) -> None:
+    if (args.episode is None) == (args.pairs is None):
+        raise ConfigError("foresee needs --episode K (simulate its candidate placements) or --pairs NAME[/PART] "
+                          "(write that split's minimal pairs), not both")
+    if args.pairs is not None:
+        from bila_sim.data.minimal_pairs import write_pairs
+
+        if args.out or args.candidates is not None or args.rollouts is not None:
+            raise ConfigError("--pairs writes DIR/futures/minimal-pairs-NAME-PART.json from the stored futures: "
+                              "it takes no --out, --candidates or --rollouts")
+        print("\n".join(write_pairs(args.dir, args.pairs).lines()))
+        return
+    from bila_sim.data.foresee import check_out, foresee, write_foresight
+
+    if args.out:
+        check_out(args.out)
+    result = foresee(args.dir, args.episode, args.candidates, args.rollouts)
+    print("\n".join(result.lines()))
+    if args.out:
+        write_foresight(result, args.out)
+        print(f"wrote {args.out}")
+
+
 def _validate(args: argparse.Namespace) -> int:
     from bila_sim.data.validate import validate
 
@@ -151,7 +174,8 @@ def _card(args: argparse.Namespace) -> None:
 def _browse(args: argparse.Namespace) -> None:
     from bila_sim.report.browse import browse
 
-    summary = browse(args.dir, args.out, args.run or (), args.split, args.limit, not args.no_clips, args.workers)
+    summary = browse(args.dir, args.out, args.run or (), args.split, args.limit, not args.no_clips, args.workers,
+                     foresee_candidates=args.foresee, foresee_rollouts=args.foresee_rollouts)
     print("\n".join(summary.lines()))
 
 
@@ -202,6 +226,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulate on Ray actors (which must see the dataset folder): no ADDRESS starts a local Ray "
                    "instance, else that cluster; needs bila[ray]")
     p.set_defaults(func=_futures)
+    p = sub.add_parser("foresee", help="simulate an episode's candidate placements under the execution noise "
+                       "(risk of each, the safest), or write a split's minimal pairs")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--episode", type=int, help="episode index: rebuild its scene and simulate candidate placements")
+    p.add_argument("--candidates", type=int, help="candidate placements drawn by the policy (default 16)")
+    p.add_argument("--rollouts", type=int, help="noisy rollouts per candidate (default: the dataset's "
+                   "futures.rollouts)")
+    p.add_argument("--out", metavar="FILE.json", help="also write the candidates and their risks as JSON")
+    p.add_argument("--pairs", metavar="NAME[/PART]", help="instead: write the minimal pairs of this split part "
+                   "(default part test) from its futures into DIR/futures/minimal-pairs-NAME-PART.json")
+    p.set_defaults(func=_foresee)
     p = sub.add_parser("validate", help="check a dataset's schema, checksums, counts, splits and futures")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--independent", action="store_true", help="also check every caption's facts against the "
@@ -235,6 +270,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-clips", action="store_true", help="write no clips (no re-simulation)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes rendering clips "
                    "(default: cores)")
+    p.add_argument("--foresee", type=int, metavar="M", help="also simulate M candidate placements of every episode "
+                   "and show them as a risk map (bila-sim foresee: (M + 1) x R rollouts per page)")
+    p.add_argument("--foresee-rollouts", type=int, metavar="R", help="with --foresee: noisy rollouts per candidate "
+                   "(default: the dataset's futures.rollouts)")
     p.set_defaults(func=_browse)
     p = sub.add_parser("export", help="write a dataset in another tool's format (hf: a Hugging Face parquet folder)")
     p.add_argument("dir", help="dataset folder")

@@ -165,6 +165,35 @@ class Plan:
 
 
 @dataclass(frozen=True)
+class Candidates:
+    """The candidate placements a policy drew for one scene, before any is chosen: K footprint centres
+    on the boards (``surface`` the `Surface.index`, ``z`` its height) and yaws, for a target of
+    footprint half sizes ``half``. Kept apart from the choice so that the candidates can be simulated
+    one by one (`bila_sim.episode.foresee`) as well as scored on an attention map."""
+
+    surface: np.ndarray
+    xy: np.ndarray
+    z: np.ndarray
+    yaw: np.ndarray
+    half: tuple[float, float]
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    def scores(self, attention: np.ndarray, cam: CameraInfo) -> np.ndarray:
+        """Mean attention over each candidate's footprint (what the policy chooses by)."""
+        return _footprint_scores(attention, cam, self.xy, self.z, self.yaw, self.half)
+
+    def plan(self, i: int, cam: CameraInfo, score: float, mode: Literal["low", "high"],
+             size: tuple[float, float, float], shape: tuple[int, int]) -> Plan:
+        """Candidate ``i`` as a plan, its pixel and placement map in the camera ``cam`` (images of ``shape``)."""
+        position = np.array([self.xy[i, 0], self.xy[i, 1], self.z[i]])
+        pixel = cam.project(position)[0][0]
+        return Plan(int(self.surface[i]), position, float(self.yaw[i]), pixel, float(score), mode,
+                    placement_map(cam, position, float(self.yaw[i]), size, shape))
+
+
+@dataclass(frozen=True)
 class PlacementPolicy:
     """Scores ``candidates`` random placements by mean attention over the target's footprint.
 
@@ -190,6 +219,15 @@ class PlacementPolicy:
             raise ConfigError(f"policy.risk_mix={self.risk_mix} must be in [0, 1]")
 
     def plan(self, scene, observation, attention: np.ndarray, rng: np.random.Generator) -> Plan:
+        found = self.sample_candidates(scene, rng)
+        cam = observation.head_camera
+        scores = found.scores(attention, cam)
+        i, mode = self.choose(scores, rng)
+        return found.plan(i, cam, float(scores[i]), mode, scene.target.size, attention.shape)
+
+    def sample_candidates(self, scene, rng: np.random.Generator, count: int | None = None) -> Candidates:
+        """``count`` (default ``candidates``) random placements of the target on the usable boards, area-weighted,
+        each inside its board; upright for shelves."""
         target = scene.target
         half = (target.size[0] / 2, target.size[1] / 2)
         upright_only = scene.destination.approach == "front"
@@ -197,8 +235,9 @@ class PlacementPolicy:
         if not usable:
             raise SceneSamplingError(f"the {target.name} fits under no board of the {scene.destination.name}")
         weights = np.array([s.area for s in usable])
-        cam = observation.head_camera
-        k = self.candidates
+        k = self.candidates if count is None else count
+        if k < 1:
+            raise ConfigError(f"{k} candidates asked for: ask for at least 1")
         which = rng.choice(len(usable), size=k, p=weights / weights.sum())
         yaw = np.zeros(k) if upright_only else rng.uniform(0.0, 2 * np.pi, size=k)
         c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
@@ -206,15 +245,14 @@ class PlacementPolicy:
         centres = np.array([usable[i].center for i in which])
         room = np.maximum(np.array([usable[i].half for i in which]) - reach, 0.0)
         xy = centres[:, :2] + rng.uniform(-room, room)
-        scores = _footprint_scores(attention, cam, xy, centres[:, 2], yaw, half)
-        mode = "high" if rng.random() < self.risk_mix else "low"
+        return Candidates(np.array([usable[i].index for i in which], np.int64), xy, centres[:, 2], yaw, half)
+
+    def choose(self, scores: np.ndarray, rng: np.random.Generator) -> tuple[int, Literal["low", "high"]]:
+        """The mode (high with probability ``risk_mix``) and the candidate a softmax over ``scores`` picks in it."""
+        mode: Literal["low", "high"] = "high" if rng.random() < self.risk_mix else "low"
         logits = (scores if mode == "high" else -scores) / self.temperature
         p = libm(math.exp, logits - logits.max())
-        i = int(rng.choice(k, p=p / fixed_sum(p)))
-        position = np.array([xy[i, 0], xy[i, 1], centres[i, 2]])
-        pixel = cam.project(position)[0][0]
-        return Plan(usable[which[i]].index, position, float(yaw[i]), pixel, float(scores[i]), mode,
-                    placement_map(cam, position, float(yaw[i]), target.size, attention.shape))
+        return int(rng.choice(len(scores), p=p / fixed_sum(p))), mode
 
 
 def _footprint_scores(attention: np.ndarray, cam: CameraInfo, xy: np.ndarray, z: np.ndarray, yaw: np.ndarray,

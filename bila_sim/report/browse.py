@@ -13,6 +13,7 @@ and the error categories the files of ``python -m bila_model.experiments.outputs
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import re
 import time
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from bila_sim.data.foresee import foresee, foresee_counts
 from bila_sim.data.run_outputs import (
     cam_path,
     categories_path,
@@ -185,11 +187,15 @@ class BrowseSummary:
     clips_reused: int
     seconds: float
     warnings: tuple[str, ...] = ()
+    foreseen: int = 0
+    """Episode pages with counterfactual placements (``--foresee``)."""
 
     def lines(self) -> list[str]:
         s = self.site
         clips = (f"{self.clips_rendered + self.clips_reused} clips ({self.clips_rendered} rendered, "
                  f"{self.clips_reused} reused)")
+        if self.foreseen:
+            clips += f", {self.foreseen} pages with counterfactual placements"
         return [*(f"warning: {w}" for w in self.warnings),
                 f"wrote {s.out}: {s.episodes} episode pages, {clips}, {s.evaluations} model evaluations, "
                 f"{s.files} files, {s.bytes / 1e6:.1f} MB in {self.seconds:.0f} s; open {s.out / 'index.html'} "
@@ -247,14 +253,19 @@ def _check_references(data: DatasetDir, evaluations: list[RunEvaluation]) -> lis
 
 
 def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (), split: str | None = None,
-           limit: int | None = None, clips: bool = True, workers: int = 1, progress: bool = True) -> BrowseSummary:
-    """Write the static site of the dataset in ``data_dir`` (and of the captioner ``runs``) into ``out``."""
+           limit: int | None = None, clips: bool = True, workers: int = 1, progress: bool = True,
+           foresee_candidates: int | None = None, foresee_rollouts: int | None = None) -> BrowseSummary:
+    """Write the static site of the dataset in ``data_dir`` (and of the captioner ``runs``) into ``out``; with
+    ``foresee_candidates``, each page also shows that many candidate placements simulated ``foresee_rollouts``
+    times each (`bila_sim.data.foresee.foresee`; default: the dataset's ``futures.rollouts``)."""
     start = time.perf_counter()
     data = DatasetDir(data_dir)
     out = Path(out)
     if not out.parent.is_dir():
         raise BilaError(f"cannot write the site into {out}: folder {out.parent} does not exist; create it first")
     indices = _select(data, split, limit)
+    if foresee_candidates is not None:
+        foresee_candidates, foresee_rollouts = foresee_counts(data, foresee_candidates, foresee_rollouts)
     taken: set[str] = set()
     evaluations = [ev for run in runs for ev in read_run(run, taken)]
     warnings = _check_references(data, evaluations)
@@ -279,13 +290,20 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
     rendered = 0
     if clips:
         agrees, rendered = render_clips(data.path, indices, out / "clips", workers, progress=progress)
-    bar = tqdm(total=len(indices), unit="page", desc="writing pages", disable=not progress)
+    desc = "simulating candidates, writing pages" if foresee_candidates else "writing pages"
+    bar = tqdm(total=len(indices), unit="page", desc=desc, disable=not progress)
     for shard in data.manifest["shards"]:
-        with ShardReader(data.path / shard["file"]) as reader:
+        with (ShardReader(data.path / shard["file"]) as reader,
+              data.futures_reader(shard["file"]) or contextlib.nullcontext() as futures):
             for row, k in enumerate(int(x) for x in reader.column("index")):
                 if k not in chosen:
                     continue
                 record = reader.record(row)
+                if futures is not None:
+                    stored = futures.episode(row)
+                    record = dataclasses.replace(record, futures=stored if stored.rollouts else None)
+                foresight = (foresee(data.path, k, foresee_candidates, foresee_rollouts, progress=False)
+                             if foresee_candidates else None)
                 objects = [i.name for i in record.instances if i.role in OBJECT_ROLES]
                 captions = tuple(CaptionView(c.lang, c.text, tuple(c.stated), caption_spans(c.text, c.lang, objects))
                                  for c in record.captions)
@@ -300,7 +318,8 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
                     outputs.append(ModelOutput(ev.evaluation.id, caption, p, attention, ev.scores.get(k, {}),
                                                category, reason))
                 writer.episode(EpisodeView(record, tuple(member.get(k, [])), _display_names(record.instances),
-                                           captions, f"{k}.webm" if clips else None, agrees.get(k), tuple(outputs)))
+                                           captions, f"{k}.webm" if clips else None, agrees.get(k), tuple(outputs),
+                                           foresight))
                 bar.update(1)
     bar.close()
     site = writer.finish()
@@ -310,7 +329,7 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
     if differ:
         warnings.append(f"the replays of episodes {differ[:5]} differ from their records (see `bila-sim replay`)")
     return BrowseSummary(site, rendered, len(agrees) - rendered if clips else 0, time.perf_counter() - start,
-                         tuple(warnings))
+                         tuple(warnings), len(indices) if foresee_candidates else 0)
 
 
 __all__ = ["BrowseSummary", "RunEvaluation", "browse", "caption_spans", "read_run"]

@@ -38,6 +38,7 @@ from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_VERBS
 from bila_sim.language import codes
 from bila_sim.language import get as get_language
+from bila_sim.report.foresight import RISK_MAP, foresight_section, futures_section, risk_map
 from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, SiteSummary
 from bila_sim.viz.colours import OUTCOME_COLOURS, colorize_depth, colorize_segmentation, palette
 from bila_sim.viz.fonts import japanese_font_file
@@ -256,6 +257,10 @@ class SiteWriter:
                 overlays.append((f"cam-{slug(out.evaluation)}.jpg", heat_overlay(r.rgb, out.attention), text))
         for name, image, _ in images + overlays:
             _write_image(folder / name, image)
+        if view.foresight is not None:
+            _write_image(folder / RISK_MAP, risk_map(r.rgb, view.foresight))
+        else:  # an earlier --foresee site into this folder
+            (folder / RISK_MAP).unlink(missing_ok=True)
         page = self._episode_page(view, images, overlays)
         (self.out / "episodes" / f"{k}.html").write_text(page, encoding="utf-8")
         en = [c.text for c in view.captions if c.lang == "en"]
@@ -295,6 +300,7 @@ class SiteWriter:
         parts.append(self._clip(view))
         parts.append(self._timeline(view))
         parts.append(self._facts(view))
+        parts += [s for s in (futures_section(r.futures, view.names), foresight_section(view.foresight, k)) if s]
         parts.append(self._captions(view))
         if view.outputs:
             parts.append(self._outputs(view))

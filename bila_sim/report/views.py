@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bila_sim.data.foresee import Foresight
 from bila_sim.data.shards import EpisodeRecord
 
 
@@ -68,6 +69,8 @@ class EpisodeView:
     """The clip's file name in the site's ``clips/`` folder, or None."""
     replay_agrees: bool | None = None
     outputs: tuple[ModelOutput, ...] = ()
+    foresight: Foresight | None = None
+    """The candidate placements simulated for the page (``bila-sim browse --foresee M``), or None."""
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """``bila-sim browse``: the static site of a dataset and a trained run, tested in headless Chromium; its escaping,
-the caption highlights, and the pictures' text (wrapped labels, the sheet's timeline).
+the caption highlights, the pictures' text (wrapped labels, the sheet's timeline), and the episode's futures and
+counterfactual placements (``--foresee``).
 
 The Chromium test drives Debian's /usr/bin/chromium through /usr/bin/chromedriver with Selenium (nothing is
 downloaded) and skips, saying why, where they are missing. With ``BILA_BROWSE_SCREENSHOT=docs/browse.png`` it
@@ -92,6 +93,17 @@ def hostile_site(tiny_data, tmp_path_factory) -> tuple[Path, int]:
                                tuple(CaptionView(c.lang, c.text, c.stated, ((0, 9, "hit"),)) for c in record.captions)))
     writer.finish()
     return out, k
+
+
+@pytest.fixture(scope="module")
+def foresee_site(tiny_data, tmp_path_factory) -> tuple[Path, int]:
+    """A site of two cam/test episodes with their counterfactual placements (3 candidates, 1 rollout each), and
+    the first of them."""
+    out = tmp_path_factory.mktemp("foresee") / "site"
+    done = _cli("browse", str(tiny_data), "--out", str(out), "--no-clips", "--split", "cam/test", "--limit", "2",
+                "--foresee", "3", "--foresee-rollouts", "1")
+    assert done.returncode == 0 and "2 pages with counterfactual placements" in done.stdout, done.stderr
+    return out, sorted(DatasetDir(tiny_data).splits()["cam"]["test"])[0]
 
 
 # ---- pictures: text wraps, the timeline's labels fit and do not overlap --------------------------------
@@ -223,6 +235,25 @@ def test_browsing_again_reuses_the_clips_and_bad_requests_are_refused(site, tiny
         SiteWriter(tmp_path / "no" / "site", "t", [])
 
 
+def test_pages_show_the_futures_and_with_foresee_the_candidates_as_a_risk_map(foresee_site, site, tiny_data):
+    out, k = foresee_site
+    data = DatasetDir(tiny_data)
+    futures = data.futures(k)
+    page = (out / "episodes" / f"{k}.html").read_text(encoding="utf-8")
+    assert f"{len(futures.noisy)} noisy rollouts of the stored plan" in page
+    assert f"p(collision) <b>{futures.p('collision'):.2f}</b>" in page
+    assert page.count('<tr class="candidate">') == 3 and page.count('<tr class="stored">') == 1
+    risk_map = cv2.imread(str(out / "img" / str(k) / "risk-map.png"))[..., ::-1]
+    assert risk_map.shape == (448, 448, 3)
+    u, v = (int(round(2 * float(x))) for x in data.record(k).placement_pixel)
+    assert (risk_map[v, u] == 255).all()  # the stored plan's white cross
+    plain = (site / "episodes" / f"{k}.html").read_text(encoding="utf-8")  # built without --foresee
+    assert 'id="futures"' in plain and 'id="foresight"' not in plain
+    assert not (site / "img" / str(k) / "risk-map.png").exists()
+    bare = next(j for j in data.splits()["cam"]["train"] if data.futures(j) is None)  # training: no rollouts
+    assert 'id="futures"' not in (site / "episodes" / f"{bare}.html").read_text(encoding="utf-8")
+
+
 # ---- in a real browser ------------------------------------------------------------------------------------
 
 
@@ -342,6 +373,26 @@ def _check_video(browser) -> None:
     """)
     assert state.get("error") is None and "failed" not in state, state
     assert state["ready"] >= 3 and state["duration"] > 0 and state["time"] > 0, state
+
+
+def test_the_risk_map_and_its_table_work_in_chromium(browser, server, foresee_site):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    out, k = foresee_site
+    browser.get(_url(server, out / "episodes" / f"{k}.html"))
+    loaded = "const i = document.querySelector('#foresight img'); return i.complete ? i.naturalWidth : 0;"
+    WebDriverWait(browser, 10).until(lambda d: d.execute_script(loaded) > 0)
+    assert browser.execute_script(loaded) == 448
+    table = browser.find_element(By.CSS_SELECTOR, "#foresight table.candidates")
+    assert len(table.find_elements(By.CSS_SELECTOR, "tbody tr")) == 4
+    for th in table.find_elements(By.CSS_SELECTOR, "th"):
+        if th.text == "attention":
+            th.click()
+    cells = table.find_elements(By.CSS_SELECTOR, "tbody tr td:nth-child(2)")
+    values = [float(c.get_attribute("data-value")) for c in cells]
+    assert values == sorted(values) and "p(collision)" in browser.find_element(By.ID, "futures").text
+    assert _errors(browser) == []
 
 
 def test_markup_in_the_data_shows_as_text_in_chromium(browser, server, hostile_site):
