@@ -24,7 +24,8 @@ DATA ?= data/n$(N)
 DATASET_ARGS := --episodes $(N)
 endif
 
-.PHONY: setup demo test lint assets preview dataset card base-rates train cam-report early-stopping table clean
+.PHONY: setup demo test lint assets preview dataset card base-rates train cam-report early-stopping closed-loop table \
+	clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -66,6 +67,8 @@ dataset: $(STAMP)
 	mkdir -p data
 	$(BIN)/bila-sim generate --out $(DATA) $(DATASET_ARGS) --workers $(WORKERS) --seed $(SEED)
 	$(BIN)/bila-sim futures $(DATA) --workers $(WORKERS)
+	for split in cam/test cam_unseen_room/test cam_unseen_objects/test; do \
+		$(BIN)/bila-sim foresee $(DATA) --pairs $$split || exit 1; done
 	$(BIN)/bila-sim validate $(DATA) --independent
 
 # The data card; its caption baselines' scores are those `make base-rates` wrote for the same
@@ -109,6 +112,12 @@ early-stopping: train
 	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-seed$(SEED) --split val
 	$(BIN)/bila-model evaluate --run $(RUNS)/nnfcm-stop-ce-seed$(SEED) --split val
 	$(BIN)/bila-model stopping --runs $(RUNS)/nnfcm-seed$(SEED) $(RUNS)/nnfcm-stop-ce-seed$(SEED) --out results
+
+# The geometric, CAM-guided (make train's CAM) and foresee policies on the same 200 scenes, judged by
+# their nominal executions and noisy rollouts: results/closed-loop.md (docs/foresee.md).
+closed-loop: train
+	$(BIN)/python benchmarks/closed_loop.py --cam $(RUNS)/cam-seed$(SEED) --scenes 200 --workers $(WORKERS) \
+		--out results/closed-loop.md
 
 # The paper's Table 1 on our data: 5 methods x 5 seeds (SEEDS="0 1 2" for fewer), each seed training its
 # own CAM, the paper's unsupervised CAM, the base rates, the unseen-room / unseen-object and collision rows;

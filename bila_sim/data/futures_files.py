@@ -75,6 +75,13 @@ class FuturesReader(TableFile):
         return DatasetError(f"{self.path} was written with schema version {version}; this bila_sim reads "
                             f"{SCHEMA_VERSION}: delete the futures folder and run `bila-sim futures` again")
 
+    def __init__(self, path: str | Path) -> None:
+        super().__init__(path)
+        if missing := [table for table in FUTURE_TABLES if table not in self.file]:
+            self.close()
+            raise DatasetError(f"{self.path} has no {missing[0]} table: an earlier bila_sim wrote it; delete it and "
+                               "run `bila-sim futures` again to remake it")
+
     def __enter__(self) -> FuturesReader:
         return self
 
