@@ -23,6 +23,7 @@ import os
 import pstats
 import shutil
 import statistics
+import subprocess
 import tempfile
 import time
 from datetime import datetime, timezone
@@ -136,8 +137,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, help="also write the report here")
     args = parser.parse_args()
-    header = [f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
-              f"load average {_load()} at the start"]
+    revision = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    header = [f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, revision {revision or 'unknown'}, {os.cpu_count()} "
+              f"cores, load average {_load()} at the start"]
     with tempfile.TemporaryDirectory() as tmp:
         lines = speed(Path(tmp), args.episodes, args.repeats)
         data = Path(tmp) / f"speed-{args.repeats - 1}"
