@@ -46,7 +46,9 @@ from bila_sim.world.catalog import get_object
 MIN_PIXELS = 150
 """A thing the head camera shows with fewer pixels than this is too hidden to locate."""
 AXIS_MARGIN = 0.05
-"""Separation (m) along the axis a word names (x for left/right, z for behind/in front)."""
+"""Separation (m) along the axis a word names (x for left/right, z for behind/in front). Left and right
+must also hold in the image: the bearings (x / z) apart by as much, seen at the farther object's depth
+(`across`), since a near object can stand right of a far one in the picture while its x is smaller."""
 LATERAL_LIMIT = 0.15
 """'Behind' and 'in front of' need the two objects roughly in line: |dx| below this (m)."""
 NEXT_TO = 0.05
@@ -75,6 +77,19 @@ def visible(t: Thing) -> bool:
     return t.pixels >= MIN_PIXELS
 
 
+def across(a: Thing, b: Thing) -> float:
+    """How far right of ``b`` the head camera sees ``a`` (m; negative: left): the lesser of their x apart
+    and their bearings apart at the farther one's depth, so that left and right hold in space and in
+    the image alike; 0 when the two disagree."""
+    dx = a.position[0] - b.position[0]
+    if min(a.position[2], b.position[2]) <= 0.0:  # not in front of the camera: no bearing to compare
+        return dx
+    bearing = (a.position[0] / a.position[2] - b.position[0] / b.position[2]) * max(a.position[2], b.position[2])
+    if dx * bearing <= 0:
+        return 0.0
+    return min(dx, bearing) if dx > 0 else max(dx, bearing)
+
+
 def holds(relation: str, a: Thing, b: Thing) -> bool:
     """Whether ``a <relation> b`` is clearly true in the head camera's view."""
     if not (visible(a) and visible(b)) or a.board < 0 or b.board < 0:
@@ -82,9 +97,9 @@ def holds(relation: str, a: Thing, b: Thing) -> bool:
     dx = a.position[0] - b.position[0]
     dz = a.position[2] - b.position[2]
     if relation == "left_of":
-        return -dx >= AXIS_MARGIN
+        return -across(a, b) >= AXIS_MARGIN
     if relation == "right_of":
-        return dx >= AXIS_MARGIN
+        return across(a, b) >= AXIS_MARGIN
     if relation == "behind":
         return dz >= AXIS_MARGIN and abs(dx) < LATERAL_LIMIT and a.board == b.board
     if relation == "front":
@@ -198,10 +213,10 @@ def locators(a: Thing, things: Sequence[Thing], boards: int) -> list[str]:
     if a.board < 0 or not same or not visible(a):
         return []
     out = []
-    x, z = a.position[0], a.position[2]
-    if all(visible(t) and t.position[0] - x >= AXIS_MARGIN for t in same):
+    z = a.position[2]
+    if all(visible(t) and across(t, a) >= AXIS_MARGIN for t in same):
         out.append("left")
-    if all(visible(t) and x - t.position[0] >= AXIS_MARGIN for t in same):
+    if all(visible(t) and -across(t, a) >= AXIS_MARGIN for t in same):
         out.append("right")
     if all(visible(t) and t.position[2] - z >= AXIS_MARGIN for t in same):
         out.append("near")
@@ -235,7 +250,7 @@ def _clearly_not(rel: str, t: Thing, others: list[Thing]) -> bool:
 
 def _loose(rel: str, t: Thing, b: Thing) -> bool:
     """``t rel b`` along its axis alone (any margin above zero), for the other instances' side."""
-    dx = t.position[0] - b.position[0]
+    dx = across(t, b)
     dz = t.position[2] - b.position[2]
     return {"left_of": dx < 0, "right_of": dx > 0, "behind": dz > 0, "front": dz < 0}[rel]
 

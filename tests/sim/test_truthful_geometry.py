@@ -212,3 +212,19 @@ def test_landing_on_what_it_hit_is_not_told_as_its_consequence_and_joiners_do_no
             else:
                 assert c.text.count("次に、") <= 1 and c.text.count("それから、") <= 1, c.text
     assert long_ones > 20  # sentences long enough to repeat a joiner
+
+
+def test_left_and_right_hold_in_the_image_too():
+    """Episode 1661 of the schema-4 default preset: a desk lamp near the camera at x 0.229 m, depth 0.557 m,
+    and a toy car far at x 0.292 m, depth 0.809 m. Its x is 6.3 cm smaller, but the image shows it right
+    of the car (bearings 0.411 and 0.361): neither side may be said. Further apart in the image, it is."""
+    def at(i: int, name: str, x: float, z: float) -> Thing:
+        return Thing(i, name, (x, 0.0, z), 0, 0.3, 2000, (0.0, 0.0, 0.0))
+
+    lamp, car = at(9, "desk_lamp", 0.229, 0.557), at(5, "wooden_toy_car", 0.292, 0.809)
+    assert relations.across(lamp, car) == 0.0
+    assert not any(relations.holds(r, lamp, car) or relations.holds(r, car, lamp) for r in ("left_of", "right_of"))
+    far_left = at(9, "desk_lamp", 0.10, 0.557)
+    assert relations.holds("left_of", far_left, car) and relations.holds("right_of", car, far_left)
+    lamps = [lamp, at(13, "desk_lamp", 0.30, 0.90)]  # the second lamp: further right in space, left in the image
+    assert "left" not in relations.locators(lamp, [*lamps, car], 1)
