@@ -3,9 +3,10 @@
 Each shard ``shard-XXXXX.h5`` gets a futures file ``futures/shard-XXXXX.h5`` with the
 rollouts of its episodes, in the same rows (`bila_sim.data.schema.FUTURE_TABLES`):
 rollout 0, the nominal plan (checked to reproduce the stored outcome), then the noisy
-ones (`bila_sim.episode.futures`). How many noisy rollouts an episode gets: the config's
-``futures.rollouts`` for the episodes of any validation or test part, ``train_rollouts``
-for the rest, or ``--rollouts K`` for the episodes asked for (``--split``). A count only
+ones (`bila_sim.episode.futures`), and the hedged references they make likely. How many noisy
+rollouts an episode gets: the config's counts (`bila_sim.episode.futures.FuturesOptions`:
+``rollouts`` for cam's validation and test parts, ``other_rollouts`` for the other splits',
+``train_rollouts`` for the rest), or ``--rollouts K`` for the episodes asked for (``--split``). A count only
 grows: an episode keeps the rollouts it has and gets the missing ones, which are the
 same whenever and wherever they are run (`bila_sim.episode.futures.rollout_rng`).
 
@@ -42,20 +43,6 @@ from bila_sim.files import write_bytes, write_text
 from bila_sim.language import describe
 
 
-def selected_episodes(data: DatasetDir, selections: Iterable[str]) -> set[int]:
-    """The episodes of the named splits or parts (``NAME`` or ``NAME/PART``, e.g. ``cam/test``)."""
-    splits, out = data.splits(), set()
-    for selection in selections:
-        name, _, part = selection.partition("/")
-        if name not in splits or (part and part not in splits[name]):
-            known = ", ".join(f"{n}/{p}" for n, parts in splits.items() for p in parts)
-            raise ConfigError(f"--split {selection!r}: no such split or part; valid ones are: {known}")
-        for p, indices in splits[name].items():
-            if not part or p == part:
-                out.update(indices)
-    return out
-
-
 def wanted_rollouts(data: DatasetDir, rollouts: int | None, selections: Iterable[str] = ()) -> dict[int, int]:
     """The noisy rollouts asked for, by episode index: ``rollouts`` for the ``selections`` (or for
     every episode), or by default the config's counts (`bila_sim.episode.futures.FuturesOptions`)."""
@@ -64,7 +51,7 @@ def wanted_rollouts(data: DatasetDir, rollouts: int | None, selections: Iterable
         raise ConfigError(f"--rollouts {rollouts}: need 0 to 256 noisy rollouts per episode")
     options, splits = made_with(data).futures, data.splits()
     if selections:
-        return dict.fromkeys(sorted(selected_episodes(data, selections)),
+        return dict.fromkeys(sorted(set().union(*(data.select(s) for s in selections))),
                              options.rollouts if rollouts is None else rollouts)
     every = {k for parts in splits.values() for ks in parts.values() for k in ks}
     if rollouts is not None:
@@ -99,13 +86,11 @@ class _Job:
 class FuturesStats:
     """What a run of `futures` made (also what its manifest sums up)."""
 
-    episodes: int = 0
     rollouts: int = 0
     """Rollouts simulated now (the nominal ones included)."""
     rejected: dict[str, int] = field(default_factory=dict)
 
     def add(self, other: FuturesStats) -> None:
-        self.episodes += other.episodes
         self.rollouts += other.rollouts
         self.rejected = dict(Counter(self.rejected) + Counter(other.rejected))
 
@@ -147,7 +132,6 @@ def make_futures(job: _Job, tick: Callable[[int], None] | None = None) -> tuple[
                 stats.rejected = dict(Counter(stats.rejected) + Counter(r.status for r in rollouts[len(kept):]
                                                                         if not r.ok))
             out.append(hedged(Futures(index, tuple(rollouts)), fields, job.seed, config))
-    stats.episodes = len(out)
     attrs = {"format": FUTURES_FORMAT, "schema_version": SCHEMA_VERSION, "seed": job.seed, "shard": job.shard,
              "shard_sha256": job.shard_sha256, "futures": json.dumps(config.futures.__dict__, sort_keys=True)}
     return out, attrs, stats

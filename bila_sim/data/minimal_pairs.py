@@ -37,7 +37,6 @@ from bila_sim.data.shards import DatasetDir, DatasetError, ShardReader
 from bila_sim.episode.foresee import MAJOR_KINDS
 from bila_sim.episode.futures import FutureFacts, Futures, future_facts
 from bila_sim.episode.policy import Candidates
-from bila_sim.errors import ConfigError
 from bila_sim.facts import FIRST_OBSTACLE_ID
 from bila_sim.files import write_text
 from bila_sim.world.cameras import CameraInfo
@@ -245,11 +244,7 @@ def write_pairs(root: str | Path, split: str) -> PairsSummary:
     data = DatasetDir(root)
     name, _, part = split.partition("/")
     part = part or "test"
-    splits = data.splits()
-    if part not in splits.get(name, {}):
-        known = ", ".join(f"{n}/{p}" for n, parts in splits.items() for p in parts if p != "train")
-        raise ConfigError(f"--pairs {split!r}: no such split part; valid ones are: {known}")
-    indices = set(splits[name][part])
+    indices = data.select(f"{name}/{part}", "--pairs")
     release = made_with(data).motion.release_height
     pairs: list[Pair] = []
     views: dict[int, tuple[np.ndarray, CameraInfo, tuple[float, float]]] = {}

@@ -39,7 +39,7 @@ from bila_sim.data.schema import (
 )
 from bila_sim.data.tables import TableFile, episode_rows, rows_of, write_table
 from bila_sim.episode.futures import Futures
-from bila_sim.errors import DatasetError
+from bila_sim.errors import ConfigError, DatasetError
 from bila_sim.facts import ContactEvent, Outcome, Thing
 from bila_sim.files import replacing
 from bila_sim.language import Caption
@@ -453,6 +453,17 @@ class DatasetDir:
         except (OSError, json.JSONDecodeError) as error:
             raise DatasetError(f"{self.path / SPLITS} is missing or unreadable ({error}); "
                                "re-run the generate command to rewrite it") from None
+
+    def select(self, selection: str, option: str = "--split") -> set[int]:
+        """The episodes of split ``NAME`` or of its part ``NAME/PART`` (e.g. ``cam/test``); a `ConfigError`
+        naming the valid choices (as command-line ``option``) otherwise."""
+        splits = self.splits()
+        name, _, part = selection.partition("/")
+        if name not in splits or (part and part not in splits[name]):
+            valid = [f"{n}/{p}" for n, parts in splits.items() for p in parts]
+            raise ConfigError(f"{option} {selection!r} is not a split of {self.path}, and no such split part is "
+                              f"either; valid ones are: {', '.join([*splits, *valid])}")
+        return {int(k) for p, ks in splits[name].items() if not part or p == part for k in ks}
 
     def episode_digests(self) -> dict[int, str]:
         """Every stored episode's sha256 (`EncodedEpisode.digest`), by episode index."""

@@ -210,13 +210,7 @@ def _select(data: DatasetDir, split: str | None, limit: int | None) -> list[int]
             indices += [int(k) for k in reader.column("index")]
     indices.sort()
     if split:
-        name, _, part = split.partition("/")
-        splits = data.splits()
-        if name not in splits or (part and part not in splits[name]):
-            valid = [f"{n}/{p}" for n, parts in splits.items() for p in parts]
-            raise ConfigError(f"--split {split!r} is not a split of {data.path}; use one of: "
-                              f"{', '.join([*splits, *valid])}")
-        chosen = {int(k) for p, ks in splits[name].items() if not part or p == part for k in ks}
+        chosen = data.select(split)
         indices = [k for k in indices if k in chosen]
     if limit is not None:
         if limit < 1:
