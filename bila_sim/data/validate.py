@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bila_sim.data.futures_files import decode_futures
 from bila_sim.data.replay import made_with, rollout_outcomes
 from bila_sim.data.schema import FUTURES, MANIFEST, TABLES
 from bila_sim.data.shards import (
@@ -143,7 +144,8 @@ def check_futures(data: DatasetDir) -> list[str]:
         reader = data.futures_reader(name)
         assert reader is not None and name in shards
         with reader:
-            stored, episodes = reader.stored(), reader.all()
+            stored = reader.stored()
+        episodes = [decode_futures(*rows) for rows in stored]
         if [f.index for f in episodes] != indices:
             raise DatasetError(f"{entry['file']}: its rows are not the episodes of {name}; re-run `bila-sim futures`")
         for row, ((scalars, stored_tables), futures) in enumerate(zip(stored, episodes, strict=True)):

@@ -206,7 +206,7 @@ class Futures:
     """The references that say what the rollouts make likely, each outcome with its probability's band
     (`bila_sim.language.grammar.describe` with ``likelihood=`` `probabilities`); none without noisy rollouts."""
 
-    @property
+    @cached_property
     def noisy(self) -> tuple[Rollout, ...]:
         """The noisy rollouts whose physics was accepted: the samples of the distribution."""
         return tuple(r for r in self.rollouts[1:] if r.ok)
