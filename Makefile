@@ -18,7 +18,7 @@ WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 # makes a smaller one (all its collision episodes captioned) in data/n200.
 ifeq ($(N),)
 DATA ?= data/default
-DATASET_ARGS := --episodes 8000 --config configs/default.json
+DATASET_ARGS := --episodes 8000 --config default
 else
 DATA ?= data/n$(N)
 DATASET_ARGS := --episodes $(N)
@@ -31,7 +31,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,ja,model,faiss,ray,hf]'
+	$(BIN)/pip install --quiet -e '.[dev,ja,model,faiss,ray,hf,lerobot,rerun]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -61,7 +61,7 @@ demo: $(STAMP)
 	$(BIN)/bila-sim show data/demo --episode 0 --out out/demo-episode-0.png
 	$(BIN)/bila-sim card data/demo --out out/demo-card.md
 
-# Each episode's futures under the execution noise follow (configs/default.json's `futures`: 8 noisy
+# Each episode's futures under the execution noise follow (the configuration's `futures`: 8 noisy
 # rollouts for cam's val and test parts, docs/futures.md); `bila-sim futures $(DATA) --rollouts K` adds more.
 dataset: $(STAMP)
 	mkdir -p data

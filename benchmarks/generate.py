@@ -22,7 +22,7 @@ stages it calls), from timers wrapped around the pipeline's functions for this
 run only, in wall-clock and in CPU time of the process (GL's threads included;
 steadier than wall-clock when other work shares the cores). ``--full N`` also
 times one real ``generate`` of N attempts with 2 workers (the default preset,
-``configs/default.json``, from 8000 attempts on; below, as ``make dataset N=...``)
+``--config default``, from 8000 attempts on; below, as ``make dataset N=...``)
 and scales it to 8000.
 
 Ray rows (with bila[ray]; ``--ray-episodes``, 192 by default): the same
@@ -75,7 +75,6 @@ from bila_sim.data.shards import DatasetDir, ShardReader  # noqa: E402
 from bila_sim.world.scene import HEAD_CAMERA, TARGET_CAMERA, sample_scene  # noqa: E402
 
 generate_module = importlib.import_module("bila_sim.data.generate")  # the package re-exports the function
-DEFAULT_PRESET = Path(__file__).resolve().parents[1] / "configs" / "default.json"
 
 STAGES = {
     "scene build and compile": [(scene_module, "sample_scene"), (run, "sample_scene")],
@@ -187,7 +186,7 @@ def full_run(attempts: int, seed: int) -> str:
     """One real `generate` of ``attempts`` attempts, 2 workers, scaled to 8000: the default preset's
     configuration at 8000 or more; fewer cannot fill its captioned splits, and run as ``make dataset N=...``
     does (no configuration file: every collision episode captioned), which makes the same episodes."""
-    config = load_config(DEFAULT_PRESET if attempts >= 8000 else None)
+    config = load_config("default" if attempts >= 8000 else None)
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         generate(Path(tmp) / "ds", attempts, 2, seed, config, progress=False)

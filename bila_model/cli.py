@@ -20,7 +20,7 @@ import json
 import sys
 import time
 
-from bila_sim import BilaError, ConfigError
+from bila_sim import BilaError, ConfigError, __version__
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     from bila_sim.language import codes
 
     parser = argparse.ArgumentParser(prog="bila-model", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"bila-model {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("train", help="train the collision attention model or a captioner")
     p.add_argument("model", choices=("cam", "captioner"))

@@ -15,8 +15,6 @@ made for people, is not imported here). Quick start::
     scene.step(500)                # one simulated second
 """
 
-__version__ = "0.1.0"
-
 from bila_sim.config import GeneratorConfig, load_config  # noqa: E402
 from bila_sim.data import (  # noqa: E402
     DatasetDir,
@@ -59,6 +57,7 @@ from bila_sim.facts import (  # noqa: E402
     is_collision,
     touched_obstacles,
 )
+from bila_sim.version import __version__  # noqa: E402
 from bila_sim.viz.preview import observation_strip  # noqa: E402
 from bila_sim.world import (  # noqa: E402
     DESTINATIONS,
@@ -81,6 +80,7 @@ from bila_sim.world import (  # noqa: E402
 )
 
 __all__ = [
+    "__version__",
     "DESTINATIONS", "DESTINATION_ID", "FIRST_OBSTACLE_ID", "FOREARM_ID", "HAND_ID", "HEAD_CAMERA", "OBJECTS",
     "OUTCOME_KINDS", "ROOMS", "TARGET_ID", "AssetError", "BilaError", "ConfigError", "ContactEvent", "DatasetDir",
     "DatasetError", "Episode", "EpisodeRecord", "Foresight", "Futures", "FuturesOptions", "GeneratorConfig",

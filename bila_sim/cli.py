@@ -13,6 +13,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from bila_sim.errors import BilaError, ConfigError
+from bila_sim.version import __version__
 
 if TYPE_CHECKING:
     from bila_sim.data.independent import Report as IndependentReport
@@ -189,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     from bila_sim.episode.policy import attention_providers
 
     parser = argparse.ArgumentParser(prog="bila-sim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"bila-sim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("catalog", help="list the rooms, destinations, obstacles and targets")
     p.add_argument("--json", action="store_true", help="print the whole catalogue as JSON")
@@ -204,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help=f"worker processes (default: the cores, {os.cpu_count()} here; with "
                    "--ray: one per CPU of the cluster, and the CPUs of a local Ray instance)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py; default: built-in)")
+    p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py), or a packaged preset's name "
+                   "(default: the preset `make dataset` makes); without it, the built-in defaults")
     p.add_argument("--attention", choices=list(attention_providers()),
                    help="attention provider of the placement policy (overrides the configuration)")
     p.add_argument("--cam-run", help="with --attention cam: the trained CAM run folder")
@@ -282,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", action="append", help="only this split of splits.json (repeatable; default: all)")
     p.set_defaults(func=_export)
     p = sub.add_parser("assets", help="re-bake the object meshes and manifest (byte-for-byte reproducible)")
-    p.add_argument("--out", help="folder to bake into (default: the package's assets/)")
+    p.add_argument("--out", help="folder to bake into (default: the package's bila_sim/assets/)")
     p.set_defaults(func=_assets)
     return parser
 

@@ -16,6 +16,9 @@ The file is a JSON object with up to six sections, every key optional::
 
 Unknown sections or keys, wrong types and out-of-range values raise
 `ConfigError` naming the key and the valid choices.
+
+Named presets ship inside the package (``bila_sim/presets/NAME.json``, so that an installed
+wheel has them): ``--config default`` is the default preset that ``make dataset`` makes.
 """
 
 from __future__ import annotations
@@ -31,6 +34,9 @@ from bila_sim.episode.policy import AttentionProvider, PlacementPolicy, attentio
 from bila_sim.episode.run import MotionOptions
 from bila_sim.errors import ConfigError, UnknownNameError
 from bila_sim.world.scene import SceneOptions
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+"""The named configurations (``NAME.json``) that `load_config` accepts by name."""
 
 UNSEEN_OBSTACLES = ("alarm_clock", "vase")
 """Obstacle types held out of training in the ``unseen_objects`` split. Scenes hold
@@ -182,11 +188,22 @@ def _describe(hint) -> str:
             str: "a string"}.get(hint, str(hint))
 
 
+def presets() -> list[str]:
+    """The names of the packaged presets (`PRESET_DIR`)."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.json"))
+
+
 def load_config(path: str | Path | None) -> GeneratorConfig:
-    """The configuration in JSON file ``path``, or the defaults for None."""
+    """The configuration in JSON file ``path``, or of the packaged preset of that name (a bare name
+    without ``.json`` or a folder, e.g. ``default``), or the defaults for None."""
     if path is None:
         return GeneratorConfig()
     path = Path(path)
+    if path.suffix == "" and path.parent == Path(".") and not path.exists():
+        if path.name not in presets():
+            raise ConfigError(f"no configuration file or preset {path.name!r}; give a JSON file or one of the "
+                              f"presets: {', '.join(presets())}")
+        path = PRESET_DIR / f"{path.name}.json"
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as error:

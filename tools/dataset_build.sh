@@ -13,9 +13,9 @@ load() { cut -d' ' -f1-3 /proc/loadavg; }
 quiet() { tr '\r' '\n' | grep -v '/s\]$' | grep -v '^ *[0-9]*%|' || true; }
 rm -rf "$DATA"
 echo "revision $(git rev-parse HEAD), $(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores, load $(load)"
-echo "\$ bila-sim generate --out data/default --episodes 8000 --config configs/default.json --workers 2 --seed 0"
+echo "\$ bila-sim generate --out data/default --episodes 8000 --config default --workers 2 --seed 0"
 /usr/bin/time -f "generate: %e s wall" "$VENV/bin/bila-sim" generate --out "$DATA" --episodes 8000 \
-    --config configs/default.json --workers 2 --seed 0 2>&1 | quiet
+    --config default --workers 2 --seed 0 2>&1 | quiet
 echo "load $(load)"
 echo "\$ bila-sim futures data/default --workers 2"
 /usr/bin/time -f "futures: %e s wall" "$VENV/bin/bila-sim" futures "$DATA" --workers 2 2>&1 | quiet

@@ -41,6 +41,7 @@ from bila_sim.episode.futures import FUTURES_KEY, Futures, rollout_noise, run_ro
 from bila_sim.errors import ConfigError
 from bila_sim.files import write_bytes, write_text
 from bila_sim.language import describe
+from bila_sim.version import __version__
 
 
 def wanted_rollouts(data: DatasetDir, rollouts: int | None, selections: Iterable[str] = ()) -> dict[int, int]:
@@ -302,7 +303,8 @@ def write_futures_index(data: DatasetDir) -> dict:
             uncertain += bool(f.noisy) and 0.0 < f.p("collision") < 1.0
         files.append({"file": f"{FUTURES}/{shard['file']}", "sha256": sha256_file(path), "episodes": len(episodes),
                       "noisy_rollouts": sum(noisy)})
-    manifest = {"format": FUTURES_FORMAT, "schema_version": SCHEMA_VERSION, "seed": data.seed,
+    manifest = {"format": FUTURES_FORMAT, "schema_version": SCHEMA_VERSION, "bila_version": __version__,
+                "seed": data.seed,
                 "futures": made_with(data).futures.__dict__, "files": files,
                 "episodes": sum(f["episodes"] for f in files),
                 "noisy_rollouts": sum(f["noisy_rollouts"] for f in files),

@@ -42,7 +42,6 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 import h5py
@@ -58,6 +57,7 @@ from bila_sim.data.splits import PIPELINES, EpisodeInfo, make_splits
 from bila_sim.episode.run import Episode, EpisodeRejected, run_episode
 from bila_sim.errors import ConfigError, SceneSamplingError
 from bila_sim.files import write_bytes, write_text
+from bila_sim.version import __version__
 
 
 def episode_rng(seed: int, index: int) -> np.random.Generator:
@@ -145,11 +145,7 @@ def provenance() -> dict[str, str]:
 def fingerprint() -> dict[str, str]:
     """The package versions a shard's bytes depend on (`provenance` without python and git): a Ray actor
     must have the driver's, since its shards carry the driver's provenance."""
-    try:
-        version = metadata.version("bila")
-    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
-        version = "unknown"
-    return {"bila": version, "mujoco": mujoco.__version__, "numpy": np.__version__, "h5py": h5py.__version__}
+    return {"bila": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__, "h5py": h5py.__version__}
 
 
 @dataclass
@@ -299,6 +295,10 @@ def generate(out: str | Path, episodes: int, workers: int | None, seed: int, con
         raise ConfigError(f"--workers {workers}: need at least one worker")
     if seed < 0:
         raise ConfigError(f"--seed {seed}: seeds are non-negative integers")
+    captioned = config.dataset.captioned
+    if captioned is not None and captioned > episodes:  # a captioned episode is a colliding attempt
+        raise ConfigError(f"dataset.captioned is {captioned}, more than the {episodes} episode attempts asked for; "
+                          f"ask for more (the default preset needs about 8000) or lower dataset.captioned")
     if not out.parent.is_dir():
         raise ConfigError(f"cannot write into {out}: folder {out.parent} does not exist; create it first")
     if out.is_symlink() and not out.exists():
@@ -414,7 +414,7 @@ def write_index(out: Path, seed: int, config: GeneratorConfig) -> dict[str, dict
             shards.append({"file": path.name, "sha256": sha256_file(path), "first_index": int(a["first_index"]),
                            "attempts": int(a["attempts"]), "episodes": len(r),
                            "collisions": int(np.sum(r.column("collision")))})
-    manifest = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "seed": seed,
+    manifest = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "bila_version": __version__, "seed": seed,
                 "config": json.loads(config.to_json()), "shards": shards,
                 "episodes": sum(s["episodes"] for s in shards),
                 "collisions": sum(s["collisions"] for s in shards),

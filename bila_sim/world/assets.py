@@ -28,8 +28,8 @@ from bila_sim.world.physics import (
     VISUAL_GROUP,
 )
 
-ASSET_DIR = Path(__file__).resolve().parents[2] / "assets"
-"""The repository's baked assets: ``manifest.json`` and ``meshes/*.obj``."""
+ASSET_DIR = Path(__file__).resolve().parents[1] / "assets"
+"""The package's baked assets, ``bila_sim/assets/``: ``manifest.json`` and ``meshes/*.obj`` (a wheel carries them)."""
 
 MANIFEST = "manifest.json"
 MESH_DIR = "meshes"

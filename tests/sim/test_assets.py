@@ -42,7 +42,7 @@ def test_bake_is_deterministic_and_committed_assets_are_fresh(fresh_bake, tmp_pa
     bake.bake(tmp_path)
     again = _tree(tmp_path)
     assert again == _tree(fresh_bake), "two bakes differ (or a stale mesh survived)"
-    assert _tree(assets.ASSET_DIR) == again, "assets/ is stale: run `make assets`"
+    assert _tree(assets.ASSET_DIR) == again, "bila_sim/assets/ is stale: run `make assets`"
 
 
 def test_every_catalogue_object_has_a_builder():

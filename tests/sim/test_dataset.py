@@ -203,6 +203,20 @@ def test_bad_config_files_are_refused_before_anything_is_written(tmp_path, conte
     assert not out.exists()
 
 
+def test_a_preset_is_named_and_an_unknown_one_refused(tmp_path, monkeypatch):
+    assert load_config("default").dataset.captioned == 5317  # what `make dataset` makes
+    (tmp_path / "default").write_text('{"dataset": {"captioned": 7}}')
+    monkeypatch.chdir(tmp_path)
+    assert load_config("default").dataset.captioned == 7, "a file of that name comes before the preset"
+    out = tmp_path / "ds"
+    done = _cli("generate", "--out", str(out), "--episodes", "4", "--config", "defualt")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert "one of the presets: default" in done.stderr and not out.exists()
+    done = _cli("generate", "--out", str(out), "--episodes", "4", "--config", "default")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert "more than the 4 episode attempts" in done.stderr and not out.exists()
+
+
 def test_show_writes_a_sheet(dataset, tmp_path):
     episode = DatasetDir(dataset).splits()["caption"]["train"][0]
     done = _cli("show", str(dataset), "--episode", str(episode), "--out", str(tmp_path / "e.png"))

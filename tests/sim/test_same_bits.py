@@ -7,7 +7,7 @@ interpreter (the choices are made when the libraries load), which first reports 
 got, so a test cannot pass by running the same back end three times. glibc's own variants for
 old CPUs are left out of the dataset's comparison: inside MuJoCo they change about one episode
 in a hundred (measured by benchmarks/glibc_variants.py), a limit docs/reproducibility.md states.
-The committed `assets/`
+The committed `bila_sim/assets/`
 and `tests/sim/same_bits.json` (the 48-episode dataset's content digest, written by
 ``tools/same_bits.py``) are the machine-independent references.
 """
@@ -113,7 +113,7 @@ def test_the_bake_is_the_committed_assets_under_every_blas_kernel_and_thread_cou
             backend = run_under(kernel, threads, "assets", "--out", str(out), old_cpu=kernel == KERNELS[-1])
             backends.add(backend.split(",")[0])
             differ = _differing(committed, tree(out))
-            assert not differ, f"{backend} bakes other bytes than assets/ holds: {differ[:5]}"
+            assert not differ, f"{backend} bakes other bytes than bila_sim/assets/ holds: {differ[:5]}"
     assert len(backends) == len(KERNELS), f"the kernels asked for ran as only {sorted(backends)}"
 
 
