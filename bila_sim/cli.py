@@ -183,7 +183,9 @@ def _browse(args: argparse.Namespace) -> None:
 def _export(args: argparse.Namespace) -> None:
     from bila_sim.data.export import export
 
-    print("\n".join(export(args.dir, args.out, args.format, args.split).lines()))
+    report = export(args.dir, args.out, args.format, args.split, workers=args.workers, limit=args.limit,
+                    target_camera=args.target_camera)
+    print("\n".join(report.lines()))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -278,11 +280,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--foresee-rollouts", type=int, metavar="R", help="with --foresee: noisy rollouts per candidate "
                    "(default: the dataset's futures.rollouts)")
     p.set_defaults(func=_browse)
-    p = sub.add_parser("export", help="write a dataset in another tool's format (hf: a Hugging Face parquet folder)")
+    p = sub.add_parser("export", help="write a dataset in another tool's format (hf: a Hugging Face parquet folder; "
+                       "lerobot: a LeRobotDataset v3.0 folder of the placements re-simulated)")
     p.add_argument("dir", help="dataset folder")
-    p.add_argument("--format", required=True, help="hf (Hugging Face datasets: parquet, images as Image features)")
+    p.add_argument("--format", required=True, help="hf (Hugging Face datasets: parquet, images as Image features) "
+                   "or lerobot (LeRobotDataset v3.0: 25 fps of hand state, action and H.264 video per episode)")
     p.add_argument("--out", required=True, help="folder to write (must not exist yet)")
-    p.add_argument("--split", action="append", help="only this split of splits.json (repeatable; default: all)")
+    p.add_argument("--split", action="append", help="only this split of splits.json (hf: repeatable, default all; "
+                   "lerobot: one split, default cam, which holds every episode)")
+    p.add_argument("--limit", type=int, metavar="N", help="lerobot: only the first N episodes of each part")
+    p.add_argument("--workers", type=int, help=f"lerobot: processes re-simulating episodes (default: the cores, "
+                   f"{os.cpu_count()} here)")
+    p.add_argument("--target-camera", action="store_true", help="lerobot: also the hand's close-up camera "
+                   "(observation.images.target; about doubles the time)")
     p.set_defaults(func=_export)
     p = sub.add_parser("assets", help="re-bake the object meshes and manifest (byte-for-byte reproducible)")
     p.add_argument("--out", help="folder to bake into (default: the package's bila_sim/assets/)")

@@ -2,6 +2,7 @@
 splits, checks, replays, summaries, loaders and exports, and the run-folder format of captioner runs."""
 
 from bila_sim.data.export import ExportReport, export
+from bila_sim.data.export_lerobot import export_lerobot
 from bila_sim.data.futures import FuturesSummary, futures
 from bila_sim.data.futures_files import FuturesReader
 from bila_sim.data.generate import encode_episode, episode_rng, generate
@@ -45,6 +46,7 @@ __all__ = [
     "FuturesReader", "FuturesSummary", "futures",
     # loading with other tools (bila_sim/data/loader.py, docs/loading.md)
     "FIELDS", "FUTURE_FIELDS", "VARIABLE_FIELDS", "EpisodeDataset", "ExportReport", "collate", "export",
+    "export_lerobot",
     # connecting to Ray (bila_sim/data/ray_cluster.py): generation and the table of bila_model
     "check_ray_address", "connect_ray",
     # the run-folder format (bila_sim/data/run_outputs.py): bila_model writes it, bila-sim browse reads it

@@ -1,4 +1,7 @@
-"""Export a bila dataset folder for other tools (``bila-sim export DIR --format hf --out OUT``).
+"""Export a bila dataset folder for other tools (``bila-sim export DIR --format hf|lerobot --out OUT``).
+
+This module is the dispatcher (`export`) and the ``hf`` writer; ``lerobot`` (a LeRobotDataset v3.0 folder of
+the placements re-simulated) is written by `bila_sim.data.export_lerobot`.
 
 ``hf``: a Hugging Face ``datasets`` folder in the Hub's parquet layout. Each split of
 splits.json (``caption``, ``cam``, ``unseen_room``, ``unseen_objects``) is a configuration,
@@ -21,21 +24,19 @@ impulses, each object's head-camera position, board, edge distance and footprint
 ``hedged_captions`` that say what they make likely (empty without).
 ``model_xml`` and ``initial_qpos`` (for replays) stay in the bila folder.
 ``datasets`` is imported only here, when an export runs (an optional dependency).
-
-``lerobot`` is not offered: no release of the ``lerobot`` package installs beside bila's
-torch (docs/loading.md says why).
 """
 
 from __future__ import annotations
 
 import math
 import shutil
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bila_sim.data.export_common import ExportReport, caption_rows, check_out, outcome_rows, probability_rows
+from bila_sim.data.export_lerobot import export_lerobot
 from bila_sim.data.loader import episode_locations
 from bila_sim.data.schema import MANIFEST, SCHEMA_VERSION
 from bila_sim.data.shards import DatasetDir, DatasetError, EpisodeRecord, ShardReader
@@ -45,7 +46,7 @@ from bila_sim.errors import ConfigError, MissingDependencyError
 from bila_sim.facts import is_collision
 from bila_sim.files import replacing
 
-FORMATS = ("hf",)
+FORMATS = ("hf", "lerobot")
 """Export formats ``bila-sim export --format`` knows."""
 
 HF_SPLITS = {"train": "train", "val": "validation", "test": "test"}
@@ -59,37 +60,27 @@ ROWS_PER_GROUP = 64
 _PNG_IMAGES = ("rgb", "target_rgb", "segmentation", "placement_map", "attention")
 _DEPTH_IMAGES = {"depth_mm": "depth", "target_depth_mm": "target_depth"}
 
-NOT_AVAILABLE = {
-    "lerobot": "the lerobot package cannot be installed beside bila's torch (bila[model] needs torch "
-               ">=2.11; lerobot 0.4.4, the last for Python 3.11, needs torch <2.11, and lerobot 0.5+ needs "
-               "Python >=3.12 and torch <2.12)",
-}
-
-
-@dataclass
-class ExportReport:
-    """What an export wrote: rows per configuration and split."""
-
-    out: Path
-    format: str
-    rows: dict[str, dict[str, int]] = field(default_factory=dict)
-
-    def lines(self) -> list[str]:
-        out = [f"wrote {self.out} ({self.format}): {len(self.rows)} configurations"]
-        for config, splits in self.rows.items():
-            out.append(f"  {config}: " + ", ".join(f"{split} {n}" for split, n in splits.items()))
-        return out
-
-
 def export(root: str | Path, out: str | Path, format: str = "hf", splits: list[str] | None = None,
-           rows_per_file: int = ROWS_PER_FILE) -> ExportReport:
-    """Export dataset folder ``root`` to a new folder ``out`` in ``format`` (see `FORMATS`);
-    ``splits`` limits it to those splits of splits.json (default: all)."""
-    if format in NOT_AVAILABLE:
-        raise ConfigError(f"export format {format!r} is not available: {NOT_AVAILABLE[format]}; "
-                          f"valid formats are: {', '.join(FORMATS)}")
+           rows_per_file: int = ROWS_PER_FILE, workers: int | None = None, limit: int | None = None,
+           target_camera: bool = False) -> ExportReport:
+    """Export dataset folder ``root`` to a new folder ``out`` in ``format`` (see `FORMATS`).
+
+    ``hf``: ``splits`` limits it to those splits of splits.json (default: all), ``rows_per_file`` episodes per
+    parquet file. ``lerobot`` (`export_lerobot`): ``splits`` names at most one split (default ``cam``; bila's
+    splits overlap, so a LeRobot folder holds one), re-simulated by ``workers`` processes, the first ``limit``
+    episodes of each part, with the hand's camera too if ``target_camera``."""
     if format not in FORMATS:
         raise ConfigError(f"unknown export format {format!r}; valid formats are: {', '.join(FORMATS)}")
+    if format == "lerobot":
+        if splits is not None and len(set(splits)) > 1:
+            raise ConfigError(f"--format lerobot writes one split (bila's splits overlap), not {len(set(splits))}: "
+                              "give one --split NAME, and export another split into another folder")
+        return export_lerobot(root, out, splits[0] if splits else "cam", workers, limit, target_camera)
+    given = [name for name, value in (("--workers", workers), ("--limit", limit), ("--target-camera", target_camera))
+             if value is not None and value is not False]
+    if given:
+        raise ConfigError(f"{', '.join(given)}: only --format lerobot takes these (the hf export re-simulates "
+                          "nothing)")
     return export_hf(root, out, splits, rows_per_file)
 
 
@@ -173,10 +164,8 @@ def hf_row(reader: ShardReader, row: int, futures: Futures | None = None) -> dic
         "target_intrinsics": r.target_intrinsics, "target_extrinsics": r.target_extrinsics,
         "steps": r.steps, "release_step": r.release_step, "first_hit_step": r.first_hit_step,
         "captions_en": r.texts("en"), "captions_ja": r.texts("ja"),
-        "captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated), "facts": list(c.facts)}
-                     for c in r.captions],
-        "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step, "cause": o.cause,
-                      "evidence": o.evidence, "impulse": o.impulse, "speed": o.speed} for o in r.outcomes],
+        "captions": caption_rows(r.captions),
+        "outcomes": outcome_rows(r.outcomes),
         "instances": [{"id": i.id, "name": i.name, "role": i.role, "box": list(i.box) if i.box else None,
                        "pixels": i.pixels, "position": list(i.position) if i.position else None,
                        "board": i.board, "edge_distance": i.edge_distance,
@@ -185,15 +174,13 @@ def hf_row(reader: ShardReader, row: int, futures: Futures | None = None) -> dic
                     "location": list(e.location), "impulse": e.impulse} for e in r.events],
         "p_collision": futures.p("collision") if futures else math.nan,
         "futures_stable": futures.stable if futures else False,
-        "probabilities": [{"kind": k, "subject": s, "object": o, "p": p}
-                          for (k, s, o), p in (futures.probabilities.items() if futures else ())],
+        "probabilities": probability_rows(futures),
         "rollouts": [{"rollout": x.index, "noise": x.noise.tolist(), "status": x.status,
                       "collision": is_collision(x.outcomes),
                       "outcomes": [{"kind": o.kind, "subject": o.subject, "object": o.object, "step": o.step,
                                     "cause": o.cause, "evidence": o.evidence} for o in x.outcomes]}
                      for x in (futures.rollouts if futures else ())],
-        "hedged_captions": [{"lang": c.lang, "text": c.text, "stated": list(c.stated), "facts": list(c.facts)}
-                            for c in (futures.captions if futures else ())],
+        "hedged_captions": caption_rows(futures.captions if futures else ()),
     })
     return out
 
@@ -205,10 +192,7 @@ def export_hf(root: str | Path, out: str | Path, splits: list[str] | None = None
     ds = _datasets()
     data = DatasetDir(root)
     out = Path(out)
-    if out.exists():
-        raise ConfigError(f"{out} already exists; give a new folder to --out (or delete this one)")
-    if not out.parent.is_dir():
-        raise ConfigError(f"cannot write {out}: folder {out.parent} does not exist; create it first")
+    check_out(out)
     if rows_per_file < 1:
         raise ConfigError(f"rows_per_file={rows_per_file} must be at least 1")
     table = data.splits()

@@ -65,10 +65,9 @@ def write_video(frames: Iterable[np.ndarray], out: str | Path, fps: int = FPS, q
         raise MissingDependencyError(f"this PyAV's FFmpeg has none of the encoders {', '.join(CODECS[suffix])}; "
                                      "install the PyAV wheel from PyPI")
     count, size, stream = 0, None, None
-    # bitexact: no random segment ids or creation times, so the same frames give the same WebM
-    # file (the site's clips). libx264's MP4 is not always the same bytes: its first encode in a
-    # process that had decoded a video came out 8 bytes longer. MP4 writes its index first, to
-    # play while loading.
+    # bitexact: no random segment ids or creation times, so the same frames give the same file
+    # (the site's clips; the LeRobot export's videos, whichever process encodes them): for libx264
+    # see `_options`. MP4 writes its index first, to play while loading.
     muxer = {"fflags": "+bitexact", **({"movflags": "+faststart"} if suffix == ".mp4" else {})}
     with replacing(out, suffix) as tmp, av.open(str(tmp), "w", format=suffix[1:], options=muxer) as container:
         for frame in frames:
@@ -94,9 +93,15 @@ def write_video(frames: Iterable[np.ndarray], out: str | Path, fps: int = FPS, q
 
 
 def _options(codec: str, quality: int, fps: int) -> dict[str, str]:
-    """Encoder options: constant quality, fast on one core, a keyframe every second (seekable)."""
+    """Encoder options: constant quality, fast on one core, a keyframe every second (seekable).
+
+    libx264 runs without its macroblock tree and in one thread, so that the same frames give the same bytes in
+    every process: its macroblock tree reads memory it never wrote (under ``MALLOC_PERTURB_=1`` the same frames
+    encoded otherwise, and after a replay had rendered in the process, from run to run), and its thread count
+    (from the cores) changes its output. It costs about a third more bytes at the same quality."""
     if codec.startswith("libvpx"):
         return {"crf": str(quality), "b": "0", "deadline": "realtime", "cpu-used": "8", "row-mt": "1", "g": str(fps)}
     if codec == "libx264":
-        return {"crf": str(max(quality - 10, 0)), "preset": "veryfast", "g": str(fps)}
+        return {"crf": str(max(quality - 10, 0)), "preset": "veryfast", "g": str(fps), "threads": "1",
+                "x264-params": "mbtree=0"}
     return {"g": str(fps)}

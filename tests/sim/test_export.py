@@ -113,7 +113,7 @@ def test_bad_input_is_one_line_and_exit_2(tiny_data, exported, tmp_path, capsys)
     data = str(tiny_data)
     cases = [
         ((data, "--format", "parquet", "--out", str(tmp_path / "a")), "unknown export format 'parquet'"),
-        ((data, "--format", "lerobot", "--out", str(tmp_path / "b")), "cannot be installed beside bila's torch"),
+        ((data, "--format", "hf", "--out", str(tmp_path / "b"), "--workers", "2"), "only --format lerobot takes"),
         ((data, "--format", "hf", "--out", str(exported)), "already exists"),
         ((data, "--format", "hf", "--out", str(tmp_path / "c"), "--split", "nope"), "unknown split 'nope'"),
         ((data, "--format", "hf", "--out", str(tmp_path / "no" / "d")), "does not exist"),
