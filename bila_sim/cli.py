@@ -140,21 +140,39 @@ def _independent_lines(report: IndependentReport) -> list[str]:
 
 def _show(args: argparse.Namespace) -> None:
     from bila_sim.data import DatasetDir, replay_frames
-    from bila_sim.report.sheet import episode_sheet
 
-    if not args.out and not args.video:
-        raise ConfigError("show needs --out F.png (the sheet), --video F.webm (the clip), or both")
+    if not (args.out or args.video or args.rerun):
+        raise ConfigError("show needs --out F.png (the sheet), --video F.webm (the clip), --rerun F.rrd (a Rerun "
+                          "recording), or several of them")
+    if args.rerun:
+        from bila_sim.report.rerun import check_recording_path, require_rerun
+
+        check_recording_path(args.rerun)  # before anything is simulated
+        require_rerun()
     if args.out:
+        from bila_sim.report.sheet import episode_sheet
+
         episode = DatasetDir(args.dir).record(args.episode)
         report, frames = replay_frames(args.dir, args.episode, (episode.first_hit_step, episode.steps - 1))
         episode_sheet(episode, frames, report.agrees, args.out)
         print(f"wrote {args.out} (episode {args.episode})")
     if args.video:
-        from bila_sim.report.clips import episode_clip
+        from bila_sim.report.clips import episode_clip, recorded_clip
 
-        info, report = episode_clip(args.dir, args.episode, args.video)
+        if args.rerun:  # one replay for both
+            info, recording = recorded_clip(args.dir, args.episode, args.video, args.rerun)
+            agrees = recording.agrees
+        else:
+            info, report = episode_clip(args.dir, args.episode, args.video)
+            agrees = report.agrees
         print(f"wrote {args.video} (episode {args.episode}: {info.frames} frames, {info.seconds:.1f} s at half "
-              f"speed, {info.codec}, {info.bytes / 1e3:.0f} kB; replay {'agrees' if report.agrees else 'DIFFERS'})")
+              f"speed, {info.codec}, {info.bytes / 1e3:.0f} kB; replay {'agrees' if agrees else 'DIFFERS'})")
+        if args.rerun:
+            print(recording.line())
+    elif args.rerun:
+        from bila_sim.report.rerun import episode_recording
+
+        print(episode_recording(args.dir, args.episode, args.rerun).line())
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -247,11 +265,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--independent", action="store_true", help="also check every caption's facts against the "
                    "episode measured anew (docs/truth.md); exit status 1 if one is false or a major outcome unstated")
     p.set_defaults(func=_validate)
-    p = sub.add_parser("show", help="write a picture of one episode")
+    p = sub.add_parser("show", help="write a picture, a clip or a Rerun recording of one episode")
     p.add_argument("dir", help="dataset folder")
     p.add_argument("--episode", type=int, required=True, help="episode index")
     p.add_argument("--out", help="PNG file to write (the sheet)")
     p.add_argument("--video", help="video file to write: the placement re-simulated, .webm (VP9) or .mp4 (H.264)")
+    p.add_argument("--rerun", metavar="F.rrd", help="Rerun recording to write: the placement re-simulated in 3D on a "
+                   "timeline, with the contacts, outcomes and head camera (docs/rerun.md; needs bila[rerun])")
     p.set_defaults(func=_show)
     p = sub.add_parser("replay", help="re-simulate one episode and compare its events with the stored ones")
     p.add_argument("dir", help="dataset folder")

@@ -3,7 +3,8 @@
 `browse` reads a dataset (and, optionally, captioner run folders), renders a
 clip of every chosen episode (`bila_sim.report.clips.render_clips`: on demand,
 the dataset stores no video; clips are kept in the site's ``clips/`` folder and
-reused while the dataset is the same), works out what each caption states and
+reused while the dataset is the same) and, where rerun-sdk is installed, a Rerun
+recording of it from the same replay (``rerun/K.rrd``), works out what each caption states and
 where (the phrase and name spans the site highlights), and hands the episodes
 to `bila_sim.report.site.SiteWriter`. What a run folder must hold is in
 docs/browse.md and is read through `bila_sim.data.run_outputs`: the predictions
@@ -44,6 +45,7 @@ from bila_sim.facts import STATES
 from bila_sim.language import display_name, outcome_phrases
 from bila_sim.language import get as get_language
 from bila_sim.report.clips import render_clips
+from bila_sim.report.rerun import rerun_unavailable
 from bila_sim.report.site import SiteWriter, slug
 from bila_sim.report.views import CaptionView, EpisodeView, Evaluation, ModelOutput, SiteSummary, distinct_labels
 
@@ -189,11 +191,18 @@ class BrowseSummary:
     warnings: tuple[str, ...] = ()
     foreseen: int = 0
     """Episode pages with counterfactual placements (``--foresee``)."""
+    recordings: int = 0
+    """Episode pages that link a Rerun recording (made with their clip)."""
+    no_recordings: str | None = None
+    """Why clips were made without recordings (rerun-sdk is missing or switched off), or None."""
 
     def lines(self) -> list[str]:
         s = self.site
         clips = (f"{self.clips_rendered + self.clips_reused} clips ({self.clips_rendered} rendered, "
                  f"{self.clips_reused} reused)")
+        if self.recordings or self.no_recordings:
+            clips += (f", {self.recordings} Rerun recordings" if self.recordings
+                      else f", no Rerun recordings ({self.no_recordings})")
         if self.foreseen:
             clips += f", {self.foreseen} pages with counterfactual placements"
         return [*(f"warning: {w}" for w in self.warnings),
@@ -281,9 +290,11 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
                         [f"{len(indices)} episodes of {data.path} (seed {data.seed}; "
                          f"{data.manifest.get('episodes', '?')} in the dataset)", *warnings])
     agrees: dict[int, bool] = {}
-    rendered = 0
+    rendered, recorded, no_recordings = 0, frozenset(), rerun_unavailable() if clips else None
     if clips:
-        agrees, rendered = render_clips(data.path, indices, out / "clips", workers, progress=progress)
+        made = render_clips(data.path, indices, out / "clips", workers, progress=progress,
+                            recordings=None if no_recordings else out / "rerun")
+        agrees, rendered, recorded = made.agrees, made.rendered, made.recordings
     desc = "simulating candidates, writing pages" if foresee_candidates else "writing pages"
     bar = tqdm(total=len(indices), unit="page", desc=desc, disable=not progress)
     for shard in data.manifest["shards"]:
@@ -313,7 +324,7 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
                                                category, reason))
                 writer.episode(EpisodeView(record, tuple(member.get(k, [])), _display_names(record.instances),
                                            captions, f"{k}.webm" if clips else None, agrees.get(k), tuple(outputs),
-                                           foresight))
+                                           foresight), recording=f"{k}.rrd" if k in recorded else None)
                 bar.update(1)
     bar.close()
     site = writer.finish()
@@ -323,7 +334,7 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
     if differ:
         warnings.append(f"the replays of episodes {differ[:5]} differ from their records (see `bila-sim replay`)")
     return BrowseSummary(site, rendered, len(agrees) - rendered if clips else 0, time.perf_counter() - start,
-                         tuple(warnings), len(indices) if foresee_candidates else 0)
+                         tuple(warnings), len(indices) if foresee_candidates else 0, len(recorded), no_recordings)
 
 
 __all__ = ["BrowseSummary", "RunEvaluation", "browse", "caption_spans", "read_run"]

@@ -32,6 +32,7 @@ from bila_sim.errors import BilaError
 from bila_sim.facts import OUTCOME_KINDS, OUTCOME_VERBS, Outcome
 from bila_sim.language import Caption
 from bila_sim.report.browse import caption_spans, read_run
+from bila_sim.report.rerun import rerun_unavailable
 from bila_sim.report.sheet import sheet_figure, timeline_rows
 from bila_sim.report.site import SiteWriter, highlighted, script_json, style_sheet
 from bila_sim.report.views import CaptionView, EpisodeView, distinct_labels
@@ -77,6 +78,7 @@ def site(tiny_data, run, tmp_path_factory) -> Path:
     done = _cli("browse", str(tiny_data), "--out", str(out), "--workers", "2", *(["--run", str(run)] if run else []))
     assert done.returncode == 0, done.stderr
     assert re.search(r"wrote .*: \d+ episode pages, \d+ clips \(\d+ rendered, 0 reused\)", done.stdout), done.stdout
+    assert ("Rerun recordings" in done.stdout) == (rerun_unavailable() is None), done.stdout
     return out
 
 
@@ -198,6 +200,11 @@ def test_the_site_has_a_page_a_clip_and_pictures_per_episode(site, tiny_data, ru
     assert sorted(int(p.stem) for p in (site / "episodes").glob("*.html")) == episodes
     assert sorted(int(p.stem) for p in (site / "clips").glob("*.webm")) == episodes
     assert all((site / "img" / str(k) / "segmentation.png").exists() for k in episodes)
+    if rerun_unavailable() is None:  # each page links the Rerun recording made in its clip's replay
+        assert sorted(int(p.stem) for p in (site / "rerun").glob("*.rrd")) == episodes
+        for k in episodes:
+            assert f'href="../rerun/{k}.rrd"' in (site / "episodes" / f"{k}.html").read_text(encoding="utf-8")
+            assert json.loads((site / "clips" / f"{k}.json").read_text(encoding="utf-8"))["recording"] is True
     index = (site / "index.html").read_text(encoding="utf-8")
     assert index.count('class="card"') == len(episodes) and f"{len(episodes)} of {len(episodes)} episodes" in index
     if run is None:
@@ -225,8 +232,12 @@ def test_browsing_again_reuses_the_clips_and_bad_requests_are_refused(site, tiny
     done = _cli("browse", str(tiny_data), "--out", str(tmp_path / "small"), "--no-clips", "--limit", "1")
     assert done.returncode == 0 and len(list((tmp_path / "small" / "episodes").iterdir())) == 1  # none left over
     assert len(list((tmp_path / "small" / "img").iterdir())) == 1
+    lost = sorted((site / "rerun").glob("*.rrd"))[:1]  # a current clip whose recording is gone is made again
+    for recording in lost:
+        recording.unlink()
     done = _cli("browse", str(tiny_data), "--out", str(site), "--workers", "2", *runs)
-    assert done.returncode == 0 and "(0 rendered," in done.stdout, done.stderr
+    assert done.returncode == 0 and f"({len(lost)} rendered," in done.stdout, done.stderr
+    assert all(recording.exists() for recording in lost)
     for args, message in [(["--split", "nope"], "not a split"), (["--limit", "0"], "at least 1"),
                           (["--run", str(tmp_path)], "not a run folder")]:
         done = _cli("browse", str(tiny_data), "--out", str(tmp_path / "s"), "--no-clips", *args)
