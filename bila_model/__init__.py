@@ -1,8 +1,10 @@
 """bila_model: collision captioning models trained on bila_sim episodes.
 
-The models (CAM, NNFCM and the SAT / RFCM baselines) arrive with their issue;
-this package exists so that its dependencies (the ``model`` extra) and the
-``bila-model`` entry point have a home.
+The models (the CAM, NNFCM and the SAT / RFCM baselines) live in `bila_model.models`, their
+training in `bila_model.train`, the experiments behind ``bila-model`` in `bila_model.experiments`.
+It is one distribution with bila_sim, so its version is bila_sim's.
 """
 
-__version__ = "0.1.0"
+from bila_sim import __version__
+
+__all__ = ["__version__"]

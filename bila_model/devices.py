@@ -27,12 +27,11 @@ import os
 import platform
 import re
 from collections.abc import Mapping
-from importlib import metadata
 
 import numpy as np
 import torch
 
-from bila_sim import ConfigError
+from bila_sim import ConfigError, __version__
 
 CHOICES = "auto, cpu, cuda or cuda:N"
 """What ``--device`` accepts (for help texts and errors)."""
@@ -124,9 +123,5 @@ def describe(device: torch.device) -> str:
 
 def versions() -> dict[str, str | None]:
     """The versions a run's numbers depend on: bila, torch (and its CUDA), numpy, Python."""
-    try:
-        bila = metadata.version("bila")
-    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
-        bila = None
-    return {"bila": bila, "torch": torch.__version__, "cuda": torch.version.cuda, "numpy": np.__version__,
+    return {"bila": __version__, "torch": torch.__version__, "cuda": torch.version.cuda, "numpy": np.__version__,
             "python": platform.python_version()}

@@ -226,8 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help=f"worker processes (default: the cores, {os.cpu_count()} here; with "
                    "--ray: one per CPU of the cluster, and the CPUs of a local Ray instance)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py), or a packaged preset's name "
-                   "(default: the preset `make dataset` makes); without it, the built-in defaults")
+    p.add_argument("--config", help="JSON configuration file (see bila_sim/config.py), or a packaged preset's name, "
+                   "e.g. `default`, the preset `make dataset` makes; without it, the built-in defaults")
     p.add_argument("--attention", choices=list(attention_providers()),
                    help="attention provider of the placement policy (overrides the configuration)")
     p.add_argument("--cam-run", help="with --attention cam: the trained CAM run folder")

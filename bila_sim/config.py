@@ -199,7 +199,7 @@ def load_config(path: str | Path | None) -> GeneratorConfig:
     if path is None:
         return GeneratorConfig()
     path = Path(path)
-    if path.suffix == "" and path.parent == Path(".") and not path.exists():
+    if path.suffix == "" and path.parent == Path(".") and not path.is_file():  # a folder `default` (data/) is none
         if path.name not in presets():
             raise ConfigError(f"no configuration file or preset {path.name!r}; give a JSON file or one of the "
                               f"presets: {', '.join(presets())}")

@@ -70,7 +70,11 @@ def serve(recording: Path) -> tuple[subprocess.Popen, str]:
                                str(recording)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)
     page = f"http://127.0.0.1:{web}"
-    _wait_for(page, 30)
+    try:
+        _wait_for(page, 30)
+    except BaseException:  # SystemExit on a timeout: no server is left behind
+        os.killpg(server.pid, signal.SIGTERM)
+        raise
     return server, f"{page}/?url={urllib.parse.quote(f'rerun+http://127.0.0.1:{grpc}/relay', safe='')}"
 
 

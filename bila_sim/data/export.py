@@ -61,12 +61,12 @@ _PNG_IMAGES = ("rgb", "target_rgb", "segmentation", "placement_map", "attention"
 _DEPTH_IMAGES = {"depth_mm": "depth", "target_depth_mm": "target_depth"}
 
 def export(root: str | Path, out: str | Path, format: str = "hf", splits: list[str] | None = None,
-           rows_per_file: int = ROWS_PER_FILE, workers: int | None = None, limit: int | None = None,
+           rows_per_file: int | None = None, workers: int | None = None, limit: int | None = None,
            target_camera: bool = False) -> ExportReport:
     """Export dataset folder ``root`` to a new folder ``out`` in ``format`` (see `FORMATS`).
 
     ``hf``: ``splits`` limits it to those splits of splits.json (default: all), ``rows_per_file`` episodes per
-    parquet file. ``lerobot`` (`export_lerobot`): ``splits`` names at most one split (default ``cam``; bila's
+    parquet file (default `ROWS_PER_FILE`). ``lerobot`` (`export_lerobot`): ``splits`` names at most one split (default ``cam``; bila's
     splits overlap, so a LeRobot folder holds one), re-simulated by ``workers`` processes, the first ``limit``
     episodes of each part, with the hand's camera too if ``target_camera``."""
     if format not in FORMATS:
@@ -75,13 +75,15 @@ def export(root: str | Path, out: str | Path, format: str = "hf", splits: list[s
         if splits is not None and len(set(splits)) > 1:
             raise ConfigError(f"--format lerobot writes one split (bila's splits overlap), not {len(set(splits))}: "
                               "give one --split NAME, and export another split into another folder")
+        if rows_per_file is not None:
+            raise ConfigError("rows_per_file: only the hf export takes it (a LeRobot folder's files are sized in MB)")
         return export_lerobot(root, out, splits[0] if splits else "cam", workers, limit, target_camera)
     given = [name for name, value in (("--workers", workers), ("--limit", limit), ("--target-camera", target_camera))
              if value is not None and value is not False]
     if given:
         raise ConfigError(f"{', '.join(given)}: only --format lerobot takes these (the hf export re-simulates "
                           "nothing)")
-    return export_hf(root, out, splits, rows_per_file)
+    return export_hf(root, out, splits, ROWS_PER_FILE if rows_per_file is None else rows_per_file)
 
 
 def _datasets():

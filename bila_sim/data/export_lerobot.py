@@ -54,7 +54,7 @@ from bila_sim.episode.futures import Futures
 from bila_sim.errors import ConfigError, MissingDependencyError
 from bila_sim.files import replacing
 from bila_sim.language import display_name
-from bila_sim.viz.video import require_av, write_video
+from bila_sim.viz.video import muxer_options, require_av, step_grid, write_video
 from bila_sim.world.physics import TIMESTEP
 from bila_sim.world.scene import HEAD_CAMERA, TARGET_CAMERA, Scene
 
@@ -107,10 +107,9 @@ def _pyarrow():
 
 
 def frame_steps(steps: int) -> list[int]:
-    """The physics steps (of ``steps``) that are frames: every `STEPS_PER_FRAME` from the first. Unlike a clip's
-    (`bila_sim.report.clips.clip_steps`) the last step is not added off this grid: its timestamp would not be
-    frame_index / fps."""
-    return list(range(0, steps, STEPS_PER_FRAME))
+    """The physics steps (of ``steps``) that are frames: every `STEPS_PER_FRAME` from the first, without a clip's
+    last step off this grid (its timestamp would not be frame_index / fps)."""
+    return step_grid(steps, STEPS_PER_FRAME, last=False)
 
 
 def task_text(target: str, destination: str) -> str:
@@ -152,6 +151,12 @@ class RenderedEpisode:
         return len(self.state)
 
 
+def _one_sign(poses: np.ndarray) -> np.ndarray:
+    """Poses (x, y, z, qw, qx, qy, qz) with every quaternion on the half qw >= 0: q and -q are one rotation,
+    but a learner (and the stats) would see two values of it, as MuJoCo gives either."""
+    return np.where(poses[:, 3:4] < 0, poses * np.array([1, 1, 1, -1, -1, -1, -1]), poses)
+
+
 def render_episode(job: EpisodeJob) -> RenderedEpisode:
     """Replay ``job``'s episode, recording the hand and rendering the cameras at every frame; a `DatasetError`
     if the replay does not reproduce the stored episode (the export would show what was not recorded)."""
@@ -174,9 +179,10 @@ def render_episode(job: EpisodeJob) -> RenderedEpisode:
         raise DatasetError(f"episode {job.index} of {job.data_dir}: its replay does not reproduce the stored "
                            f"episode, so its frames would not show what was recorded; `bila-sim replay "
                            f"{job.data_dir} --episode {job.index}` says how it differs")
-    state = np.column_stack([np.array(hand), grasp]).astype(np.float32)
+    state = np.column_stack([_one_sign(np.array(hand)), grasp]).astype(np.float32)
     # The action at a frame is what the hand is driven to by the next one; the last frame holds still.
-    action = np.column_stack([np.array(command[1:] + command[-1:]), grasp[1:] + grasp[-1:]]).astype(np.float32)
+    action = np.column_stack([_one_sign(np.array(command[1:] + command[-1:])), grasp[1:] + grasp[-1:]])
+    action = action.astype(np.float32)
     clips = {}
     for key in job.videos:
         clips[key] = str(Path(job.folder) / f"{job.position:06d}-{key}.mp4")
@@ -286,7 +292,7 @@ def concatenate_clips(clips: Sequence[str], out: Path) -> None:
     with av.open(clips[0]) as first:
         template = first.streams.video[0]
         extradata, time_base = template.codec_context.extradata, template.time_base
-        output = av.open(str(out), "w", format="mp4", options={"fflags": "+bitexact", "movflags": "+faststart"})
+        output = av.open(str(out), "w", format="mp4", options=muxer_options(".mp4"))
         stream = output.add_stream_from_template(template)
         stream.time_base = time_base
     with output:
@@ -476,13 +482,13 @@ def export_lerobot(root: str | Path, out: str | Path, split: str = "cam", worker
     require_av()  # before the re-simulation, not after it
     episode_tasks = [task_text(fields[i]["target"], fields[i]["destination"]) for i in order]
     tasks = list(dict.fromkeys(episode_tasks))  # numbered in order of first appearance, as LeRobot does
+    rows = [_bila_row(i, fields[i], data.futures(i)) for i in order]  # a stale futures file fails before the work
     with replacing(out) as tmp:
         (tmp / "clips").mkdir(parents=True)
         jobs = [EpisodeJob(str(data.path), i, k, fields[i]["steps"], videos, str(tmp / "clips"))
                 for k, i in enumerate(order)]
         episodes = _render_all(jobs, workers, progress)
         lerobot, stats = _write_frames(pa, pq, tmp, episodes, [tasks.index(t) for t in episode_tasks], videos)
-        rows = [_bila_row(i, fields[i], data.futures(i)) for i in order]
         table = {"episode_index": lerobot.pop("episode_index"), "tasks": [[t] for t in episode_tasks], **lerobot,
                  **{name: [r[name] for r in rows] for name in rows[0]}}
         types = _bila_types(pa)

@@ -29,7 +29,7 @@ from bila_sim.errors import BilaError, ConfigError
 from bila_sim.files import write_text
 from bila_sim.report.rerun import FRAME_EVERY, RecordingInfo, check_recording_path, record_replay, require_rerun
 from bila_sim.viz.preview import label
-from bila_sim.viz.video import FPS, ClipInfo, require_av, write_video
+from bila_sim.viz.video import FPS, ClipInfo, require_av, step_grid, write_video
 from bila_sim.world import render
 from bila_sim.world.physics import TIMESTEP
 
@@ -44,11 +44,7 @@ def clip_steps(steps: int, fps: int = FPS, speed: float = SPEED) -> list[int]:
     the last step always included."""
     if fps < 1 or not 0.01 <= speed <= 100:
         raise ConfigError(f"a clip needs fps >= 1 and speed in [0.01, 100] (got fps={fps}, speed={speed})")
-    stride = max(1, round(speed / (fps * TIMESTEP)))
-    chosen = list(range(0, max(steps, 1), stride))
-    if steps > 0 and chosen[-1] != steps - 1:
-        chosen.append(steps - 1)
-    return chosen
+    return step_grid(steps, max(1, round(speed / (fps * TIMESTEP))))
 
 
 def annotate(frame: np.ndarray, step: int, episode: EpisodeRecord) -> np.ndarray:

@@ -42,6 +42,7 @@ from bila_sim.facts import FIRST_OBSTACLE_ID, OUTCOME_VERBS
 from bila_sim.files import replacing
 from bila_sim.report.views import distinct_labels
 from bila_sim.viz.colours import palette
+from bila_sim.viz.video import step_grid
 from bila_sim.world.physics import COLLISION_GROUP, TIMESTEP
 from bila_sim.world.scene import HEAD_CAMERA, Scene
 
@@ -157,14 +158,8 @@ def pose_steps(record: EpisodeRecord) -> set[int]:
     return set(range(0, last + 1, POSE_EVERY)) | {s for s in marks if 0 <= s <= last}
 
 
-def frame_steps(steps: int, every: int = FRAME_EVERY) -> list[int]:
-    """Every ``every``-th of the steps 0 .. ``steps`` - 1, and the last."""
-    chosen = list(range(0, max(steps, 1), every))
-    return chosen if steps <= 0 or chosen[-1] == steps - 1 else [*chosen, steps - 1]
-
-
 def outcome_text(record: EpisodeRecord, index: int, names: dict[int, str]) -> str:
-    """Outcome ``index`` as a line of the timeline: "white_cup tips over (after: target hits white_cup, 0.84 N s)"."""
+    """Outcome ``index`` as a timeline line: "white_cup tips over (after: coffee_mug hits white_cup, 0.84 N s)"."""
 
     def said(o) -> str:
         text = f"{names.get(o.subject, o.subject)} {OUTCOME_VERBS.get(o.kind, o.kind)}"
@@ -471,7 +466,7 @@ def episode_recording(data_dir: str | Path, index: int, out: str | Path,
     if frame_every < 1:
         raise ConfigError(f"frame_every={frame_every}: give at least 1 (steps between re-rendered frames)")
     steps = DatasetDir(data_dir).record(index).steps
-    return record_replay(data_dir, index, out, frame_steps(int(steps), frame_every))[0]
+    return record_replay(data_dir, index, out, step_grid(int(steps), frame_every))[0]
 
 
 __all__ = ["RecordingInfo", "episode_recording", "record_replay", "rerun_unavailable"]

@@ -36,6 +36,22 @@ class ClipInfo:
     bytes: int
 
 
+def step_grid(steps: int, every: int, last: bool = True) -> list[int]:
+    """The physics steps 0 .. ``steps`` - 1 whose frames make a video: every ``every``-th from the first, and,
+    with ``last``, the last step even when it is off that grid (a clip ends where the episode does; a LeRobot
+    episode keeps every frame at frame_index / fps, so it leaves it out)."""
+    if every < 1:
+        raise ConfigError(f"a video needs a frame at least every step (got every {every})")
+    chosen = list(range(0, max(steps, 1), every))
+    return chosen if not last or steps <= 0 or chosen[-1] == steps - 1 else [*chosen, steps - 1]
+
+
+def muxer_options(suffix: str) -> dict[str, str]:
+    """Container options of a ``.webm`` or ``.mp4`` file: bitexact (no random segment ids or creation times, so
+    the same frames give the same file); an MP4 writes its index first, to play while loading."""
+    return {"fflags": "+bitexact", **({"movflags": "+faststart"} if suffix == ".mp4" else {})}
+
+
 def require_av():
     """The PyAV module, or a `MissingDependencyError` saying how to install it."""
     try:
@@ -65,11 +81,10 @@ def write_video(frames: Iterable[np.ndarray], out: str | Path, fps: int = FPS, q
         raise MissingDependencyError(f"this PyAV's FFmpeg has none of the encoders {', '.join(CODECS[suffix])}; "
                                      "install the PyAV wheel from PyPI")
     count, size, stream = 0, None, None
-    # bitexact: no random segment ids or creation times, so the same frames give the same file
-    # (the site's clips; the LeRobot export's videos, whichever process encodes them): for libx264
-    # see `_options`. MP4 writes its index first, to play while loading.
-    muxer = {"fflags": "+bitexact", **({"movflags": "+faststart"} if suffix == ".mp4" else {})}
-    with replacing(out, suffix) as tmp, av.open(str(tmp), "w", format=suffix[1:], options=muxer) as container:
+    # The same frames give the same bytes (the site's clips; the LeRobot export's videos, whichever process
+    # encodes them): `muxer_options`, and for libx264 `_options`.
+    with (replacing(out, suffix) as tmp,
+          av.open(str(tmp), "w", format=suffix[1:], options=muxer_options(suffix)) as container):
         for frame in frames:
             frame = np.ascontiguousarray(frame[..., :3], np.uint8)
             frame = np.pad(frame, ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)), mode="edge")

@@ -34,7 +34,7 @@ ASSET_DIR = Path(__file__).resolve().parents[1] / "assets"
 MANIFEST = "manifest.json"
 MESH_DIR = "meshes"
 FORMAT_VERSION = 1
-_REMEDY = "run `make assets` to rebuild them"
+_REMEDY = "run `make assets` in a checkout to rebuild them, or reinstall the bila wheel"
 _SPEC_ASSET_PREFIX = "bila_assets/"
 _GEOM_TYPES = {
     "mesh": mujoco.mjtGeom.mjGEOM_MESH,

@@ -208,6 +208,9 @@ def test_a_preset_is_named_and_an_unknown_one_refused(tmp_path, monkeypatch):
     (tmp_path / "default").write_text('{"dataset": {"captioned": 7}}')
     monkeypatch.chdir(tmp_path)
     assert load_config("default").dataset.captioned == 7, "a file of that name comes before the preset"
+    (tmp_path / "default").unlink()
+    (tmp_path / "default").mkdir()  # as in data/, where `make dataset` writes data/default
+    assert load_config("default").dataset.captioned == 5317, "a folder of that name is no configuration"
     out = tmp_path / "ds"
     done = _cli("generate", "--out", str(out), "--episodes", "4", "--config", "defualt")
     assert done.returncode == 2 and done.stderr.count("\n") == 1

@@ -126,3 +126,5 @@ def test_bad_input_is_one_line_and_exit_2(tiny_data, exported, tmp_path, capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing half-written anywhere
     with pytest.raises(ConfigError, match="rows_per_file"):
         export(tiny_data, tmp_path / "f", rows_per_file=0)
+    with pytest.raises(ConfigError, match="only the hf export takes it"):
+        export(tiny_data, tmp_path / "g", "lerobot", rows_per_file=5)

@@ -168,8 +168,9 @@ def test_state_and_action_are_the_hand_and_its_commands(tiny_data, exported):
         start, _ = approach_path(scene, plan, config.motion)
         hand, quat = scene.grasp.hand_for_target(start, plan.yaw)
         scene.close()
-        assert np.allclose(s[0, :3], hand, atol=1e-6) and np.allclose(s[0, 3:7], quat / np.linalg.norm(quat),
-                                                                      atol=1e-6)
+        quat = np.sign(quat[0]) * quat / np.linalg.norm(quat)  # stored with qw >= 0: one value per rotation
+        assert np.allclose(s[0, :3], hand, atol=1e-6) and np.allclose(s[0, 3:7], quat, atol=1e-6)
+        assert (s[:, 3] >= 0).all() and (a[:, 3] >= 0).all()
         steps = np.array(module.frame_steps(record.steps))
         assert np.array_equal(s[:, 7], (steps < record.release_step).astype(np.float32))  # 1 closed, 0 open
         assert np.array_equal(a[:-1], s[1:]) and np.array_equal(a[-1], s[-1])  # kinematic: the next pose
