@@ -66,9 +66,9 @@ def export(root: str | Path, out: str | Path, format: str = "hf", splits: list[s
     """Export dataset folder ``root`` to a new folder ``out`` in ``format`` (see `FORMATS`).
 
     ``hf``: ``splits`` limits it to those splits of splits.json (default: all), ``rows_per_file`` episodes per
-    parquet file (default `ROWS_PER_FILE`). ``lerobot`` (`export_lerobot`): ``splits`` names at most one split (default ``cam``; bila's
-    splits overlap, so a LeRobot folder holds one), re-simulated by ``workers`` processes, the first ``limit``
-    episodes of each part, with the hand's camera too if ``target_camera``."""
+    parquet file (default `ROWS_PER_FILE`). ``lerobot`` (`export_lerobot`): ``splits`` names at most one split
+    (default ``cam``; bila's splits overlap, so a LeRobot folder holds one), re-simulated by ``workers``
+    processes, the first ``limit`` episodes of each part, with the hand's camera too if ``target_camera``."""
     if format not in FORMATS:
         raise ConfigError(f"unknown export format {format!r}; valid formats are: {', '.join(FORMATS)}")
     if format == "lerobot":
