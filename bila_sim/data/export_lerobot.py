@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from bila_sim.data.export_common import ExportReport, check_out, outcome_rows, probability_rows
 from bila_sim.data.pool import run_local, tick
@@ -193,17 +192,8 @@ def render_episode(job: EpisodeJob) -> RenderedEpisode:
 
 
 def _render_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[RenderedEpisode]:
-    """Every job's episode, in position order: in this process, or in the generator's pool of ``workers``."""
-    if workers <= 1 or len(jobs) <= 1:
-        bar = tqdm(total=len(jobs), unit="episode", desc="re-simulating", disable=not progress)
-        done = []
-        for job in jobs:
-            done.append(render_episode(job))
-            bar.update(1)
-        bar.close()
-    else:
-        done = list(run_local(render_episode, jobs, workers, len(jobs), progress, "episode"))
-    return sorted(done, key=lambda e: e.position)
+    """Every job's episode, in position order, made in the generator's pool of ``workers`` processes."""
+    return sorted(run_local(render_episode, jobs, workers, len(jobs), progress, "episode"), key=lambda e: e.position)
 
 
 # ---- statistics (LeRobot's compute_stats) ----------------------------------------------------------------
@@ -289,13 +279,11 @@ def concatenate_clips(clips: Sequence[str], out: Path) -> None:
     timestamps shifted to follow the last: frame k of the file is at k / fps, and each clip begins with a
     keyframe (as LeRobot's ``concatenate_video_files`` joins episodes)."""
     av = require_av()
-    with av.open(clips[0]) as first:
+    with av.open(clips[0]) as first, av.open(str(out), "w", format="mp4", options=muxer_options(".mp4")) as output:
         template = first.streams.video[0]
         extradata, time_base = template.codec_context.extradata, template.time_base
-        output = av.open(str(out), "w", format="mp4", options=muxer_options(".mp4"))
         stream = output.add_stream_from_template(template)
         stream.time_base = time_base
-    with output:
         offset = 0
         for clip in clips:
             with av.open(clip) as source:

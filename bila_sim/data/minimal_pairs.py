@@ -169,14 +169,6 @@ def score_pairs(pairs: Sequence[Pair], risk: Predictor) -> dict:
             for name, values in credit.items()}
 
 
-def stored_camera(intrinsics: np.ndarray, extrinsics: np.ndarray, width: int, height: int) -> CameraInfo:
-    """The head camera as a shard stores it (OpenCV-convention intrinsics and world-from-camera extrinsics),
-    back in `CameraInfo`'s convention."""
-    fovy = math.degrees(2 * math.atan(0.5 * height / float(intrinsics[1, 1])))
-    rotation = np.asarray(extrinsics[:3, :3], float) * np.array([1.0, -1.0, -1.0])
-    return CameraInfo("head", width, height, fovy, np.asarray(extrinsics[:3, 3], float), rotation)
-
-
 def attention_risk(views: dict[int, tuple[np.ndarray, CameraInfo, tuple[float, float]]]) -> Predictor:
     """The policy's own rule as a predictor: the mean of the episode's stored attention map over the
     member's footprint (``views``: each episode's map, head camera and target footprint half sizes)."""
@@ -267,8 +259,8 @@ def write_pairs(root: str | Path, split: str) -> PairsSummary:
                 if found:
                     h, w = fields["attention"].shape
                     size = get_object(fields["target"], "target").size
-                    views[k] = (fields["attention"], stored_camera(fields["head_intrinsics"],
-                                                                   fields["head_extrinsics"], w, h),
+                    views[k] = (fields["attention"], CameraInfo.from_stored("head", fields["head_intrinsics"],
+                                                                            fields["head_extrinsics"], w, h),
                                 (size[0] / 2, size[1] / 2))
                     pairs += found
     if not episodes:

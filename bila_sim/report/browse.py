@@ -323,8 +323,9 @@ def browse(data_dir: str | Path, out: str | Path, runs: Sequence[str | Path] = (
                     outputs.append(ModelOutput(ev.evaluation.id, caption, p, attention, ev.scores.get(k, {}),
                                                category, reason))
                 writer.episode(EpisodeView(record, tuple(member.get(k, [])), _display_names(record.instances),
-                                           captions, f"{k}.webm" if clips else None, agrees.get(k), tuple(outputs),
-                                           foresight), recording=f"{k}.rrd" if k in recorded else None)
+                                           captions, f"{k}.webm" if clips else None,
+                                           f"{k}.rrd" if k in recorded else None, agrees.get(k), tuple(outputs),
+                                           foresight))
                 bar.update(1)
     bar.close()
     site = writer.finish()

@@ -34,7 +34,7 @@ import numpy as np
 
 from bila_sim.data.replay import ReplayReport, made_with, replay, stored_plan
 from bila_sim.data.schema import depth_to_mm
-from bila_sim.data.shards import DatasetDir, EpisodeRecord
+from bila_sim.data.shards import DatasetDir, EpisodeRecord, ShardReader
 from bila_sim.episode.policy import Plan
 from bila_sim.episode.run import MotionOptions, approach_path
 from bila_sim.errors import BilaError, ConfigError, MissingDependencyError
@@ -465,8 +465,10 @@ def episode_recording(data_dir: str | Path, index: int, out: str | Path,
     every ``frame_every`` steps (`record_replay`)."""
     if frame_every < 1:
         raise ConfigError(f"frame_every={frame_every}: give at least 1 (steps between re-rendered frames)")
-    steps = DatasetDir(data_dir).record(index).steps
-    return record_replay(data_dir, index, out, step_grid(int(steps), frame_every))[0]
+    path, row = DatasetDir(data_dir).locate(index)
+    with ShardReader(path) as reader:  # the steps alone: `record_replay` decodes the episode
+        steps = int(reader.read(row, ("steps",))["steps"])
+    return record_replay(data_dir, index, out, step_grid(steps, frame_every))[0]
 
 
 __all__ = ["RecordingInfo", "episode_recording", "record_replay", "rerun_unavailable"]

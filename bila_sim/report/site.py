@@ -236,8 +236,8 @@ class SiteWriter:
 
     # -- one episode --
 
-    def episode(self, view: EpisodeView, recording: str | None = None) -> None:
-        """Write episode ``view``'s page and pictures; ``recording`` names its Rerun recording in ``rerun/``."""
+    def episode(self, view: EpisodeView) -> None:
+        """Write episode ``view``'s page and pictures."""
         r = view.record
         k = int(r.index)
         folder = self.out / "img" / str(k)
@@ -262,7 +262,7 @@ class SiteWriter:
             _write_image(folder / RISK_MAP, risk_map(r.rgb, view.foresight))
         else:  # an earlier --foresee site into this folder
             (folder / RISK_MAP).unlink(missing_ok=True)
-        page = self._episode_page(view, images, overlays, recording)
+        page = self._episode_page(view, images, overlays)
         (self.out / "episodes" / f"{k}.html").write_text(page, encoding="utf-8")
         en = [c.text for c in view.captions if c.lang == "en"]
         search = " ".join([c.text for c in view.captions] + [o.caption.text for o in view.outputs if o.caption])
@@ -275,7 +275,7 @@ class SiteWriter:
             {o.evaluation: o.caption for o in view.outputs if o.caption},
             {lang: next(c.text for c in view.captions if c.lang == lang) for lang in {c.lang for c in view.captions}}))
 
-    def _episode_page(self, view: EpisodeView, images, overlays, recording: str | None) -> str:
+    def _episode_page(self, view: EpisodeView, images, overlays) -> str:
         r, k = view.record, int(view.record.index)
         i = self.position.get(k)
         nav = ['<a href="../index.html">all episodes</a>']
@@ -298,7 +298,7 @@ class SiteWriter:
         parts.append('<section><h2>Plan and attention</h2><div class="figures">'
                      + "".join(self._figure(k, n, t) for n, _, t in overlays) + "</div>"
                      + '<p class="note">Attention maps are scaled to their maximum (red: high).</p></section>')
-        parts.append(self._clip(view, recording))
+        parts.append(self._clip(view))
         parts.append(self._timeline(view))
         parts.append(self._facts(view))
         parts += [s for s in (futures_section(r.futures, view.names), foresight_section(view.foresight, k)) if s]
@@ -325,7 +325,7 @@ class SiteWriter:
         return f'<ul class="legend" aria-label="segmentation colours">{"".join(items)}</ul>'
 
     @staticmethod
-    def _clip(view: EpisodeView, recording: str | None) -> str:
+    def _clip(view: EpisodeView) -> str:
         if view.clip is None:
             return ('<section><h2>Clip</h2><p class="note">No clip: the site was written with --no-clips '
                     "(make one with <code>bila-sim show DIR --episode K --video F.webm</code>).</p></section>")
@@ -334,9 +334,9 @@ class SiteWriter:
         return (f'<section><h2>Clip</h2><video id="clip" src="../clips/{esc(view.clip)}" controls muted loop '
                 f'playsinline preload="auto" width="336"></video>'
                 f'<p class="note">The placement re-simulated from the stored plan, at half speed; {agrees}.</p>'
-                + (f'<p class="note">In 3D, on a timeline: <a id="recording" href="../rerun/{esc(recording)}" download>'
-                   f"the Rerun recording</a> of the same replay (open it with <code>rerun {esc(recording)}</code>, "
-                   f"or <code>rerun --web-viewer {esc(recording)}</code>).</p>" if recording else "")
+                + (f'<p class="note">In 3D, on a timeline: <a id="recording" href="../rerun/{esc(rrd)}" download>'
+                   f"the Rerun recording</a> of the same replay (open it with <code>rerun {esc(rrd)}</code>, "
+                   f"or <code>rerun --web-viewer {esc(rrd)}</code>).</p>" if (rrd := view.recording) else "")
                 + "</section>")
 
     def _timeline(self, view: EpisodeView) -> str:

@@ -67,6 +67,8 @@ class EpisodeView:
     captions: tuple[CaptionView, ...]
     clip: str | None = None
     """The clip's file name in the site's ``clips/`` folder, or None."""
+    recording: str | None = None
+    """The Rerun recording's file name in the site's ``rerun/`` folder (made with the clip), or None."""
     replay_agrees: bool | None = None
     outputs: tuple[ModelOutput, ...] = ()
     foresight: Foresight | None = None

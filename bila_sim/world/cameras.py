@@ -101,6 +101,15 @@ class CameraInfo:
         out[:3, 3] = self.position
         return out
 
+    @classmethod
+    def from_stored(cls, name: str, intrinsics: np.ndarray, extrinsics: np.ndarray, width: int,
+                    height: int) -> CameraInfo:
+        """The camera as a shard stores it (`intrinsics` and `extrinsics`: OpenCV convention, world from
+        camera), back in this class's convention."""
+        fovy = math.degrees(2 * math.atan(0.5 * height / float(intrinsics[1, 1])))
+        rotation = np.asarray(extrinsics[:3, :3], float) * _GL_TO_CV  # its own inverse
+        return cls(name, width, height, fovy, np.asarray(extrinsics[:3, 3], float), rotation)
+
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (u, v) and depth along the optical axis of world ``points`` (N, 3)."""
         cam = matmul(np.atleast_2d(points) - self.position, self.rotation) * _GL_TO_CV

@@ -10,6 +10,7 @@ import pytest
 import bila_sim
 from bila_sim.viz import colorize_depth, colorize_segmentation
 from bila_sim.world import catalog
+from bila_sim.world.cameras import CameraInfo
 from bila_sim.world.physics import VISUAL_GROUP
 from bila_sim.world.scene import make_scene
 
@@ -85,6 +86,8 @@ def test_intrinsics_and_extrinsics_are_consistent():
     uv, depth = cam.project(point)
     assert np.allclose(uvw[:2] / uvw[2], uv[0]) and np.isclose(p_cam[2], depth[0])
     assert np.isclose(np.linalg.det(T[:3, :3]), 1.0)
+    back = CameraInfo.from_stored(cam.name, K.astype(np.float32), T.astype(np.float32), cam.width, cam.height)
+    assert np.allclose(back.project(point)[0], uv, atol=1e-3)  # what a shard stores is the same camera
 
 
 def test_observation_strip_shows_the_four_views_side_by_side():
