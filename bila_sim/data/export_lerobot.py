@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from bila_sim.data.export_common import ExportReport, check_out, outcome_rows, probability_rows
 from bila_sim.data.pool import run_local, tick
@@ -192,8 +193,18 @@ def render_episode(job: EpisodeJob) -> RenderedEpisode:
 
 
 def _render_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[RenderedEpisode]:
-    """Every job's episode, in position order, made in the generator's pool of ``workers`` processes."""
-    return sorted(run_local(render_episode, jobs, workers, len(jobs), progress, "episode"), key=lambda e: e.position)
+    """Every job's episode, in position order: in this process for one worker (no process to start, and a GL
+    context of its own), else in the generator's pool of ``workers``."""
+    if workers <= 1 or len(jobs) <= 1:
+        bar = tqdm(total=len(jobs), unit="episode", desc="re-simulating", disable=not progress)
+        done = []
+        for job in jobs:
+            done.append(render_episode(job))
+            bar.update(1)
+        bar.close()
+    else:
+        done = list(run_local(render_episode, jobs, workers, len(jobs), progress, "episode"))
+    return sorted(done, key=lambda e: e.position)
 
 
 # ---- statistics (LeRobot's compute_stats) ----------------------------------------------------------------
